@@ -1,0 +1,24 @@
+# The paper's Section V-A set-up, predecessor-following (PF) architecture.
+# Gains are the paper's continuous-time ones: they need a fast loop (about 5 kHz, measured);
+# see README "Putting the paper's gains on a vehicle" before copying them to a vehicle.
+platoon:
+  vehicles: 10
+  architecture: pf
+  mode: dynamic          # the controller outputs the force u [N], eq. (u)
+  rate_hz: 5000
+  desired_gap: 4.0       # Delta* [m]
+  collision_gap: 0.2     # Delta_col = 0.05 Delta* [m]
+  connectivity_gap: 7.8  # Delta_con = 1.95 Delta* [m]
+funnel:                  # eq. (performance_functions); M from eq. (M_upper+lower) = 0.95 Delta*
+  rho_inf: 0.05          # steady-state error bound [m]
+  decay: 0.1             # l [1/s]
+velocity_funnel:         # rho_v = (a |e_v(0)| + b) exp(-decay t) + c
+  a: 2.0
+  b: 0.0
+  c: 0.1
+  decay: 0.1
+gains:
+  kp: 0.1
+  kv: 100.0
+limits:
+  output: null           # the paper imposes no input limit (it states |u| <= 30 kN as a result)

@@ -1,0 +1,403 @@
+"""YAML configuration: parsed once into frozen, validated objects.
+
+Every error is a :class:`ConfigError` naming the file, the key and the reason, e.g.
+``config/x.yaml: funnel.rho_inf: must be > 0 and < max(m_lower, m_upper) = 3.8, got 5``.
+Unknown keys are rejected (a typo must not silently fall back to a default).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ppc_embedded.controller import (
+    ARCHITECTURES,
+    MODES,
+    Funnel,
+    VehicleController,
+    VelocityFunnel,
+)
+from ppc_embedded.law import funnel_bounds
+
+__all__ = ["ConfigError", "Guards", "PlatoonConfig", "load_config", "parse_config"]
+
+
+class ConfigError(ValueError):
+    """A configuration file or mapping is invalid; the message names file, key and reason."""
+
+
+# key -> (default, description). ``REQUIRED`` marks keys without a default.
+REQUIRED = object()
+SCHEMA: dict[str, dict[str, Any]] = {
+    "platoon": {
+        "vehicles": REQUIRED,  # N followers
+        "architecture": REQUIRED,  # pf | bd
+        "mode": REQUIRED,  # dynamic | kinematic
+        "rate_hz": REQUIRED,  # controller tick rate
+        "desired_gap": REQUIRED,  # Delta_{i-1,i} [m]
+        "collision_gap": REQUIRED,  # Delta_col [m]
+        "connectivity_gap": REQUIRED,  # Delta_con [m]
+    },
+    "funnel": {"rho_inf": REQUIRED, "decay": REQUIRED, "m_lower": None, "m_upper": None},
+    "velocity_funnel": {"a": 2.0, "b": 0.0, "c": 0.1, "decay": 0.1},
+    "gains": {"kp": REQUIRED, "kv": 1.0},
+    "limits": {"output": None, "rate": None},
+    "guards": {
+        "input_timeout": 0.1,
+        "safe_command": 0.0,
+        "max_range": 1000.0,
+        "max_speed": 100.0,
+        "funnel_clamp": 1.0e-3,
+    },
+}
+OPTIONAL_SECTIONS = ("velocity_funnel", "limits", "guards", "vehicles", "simulation")
+VEHICLE_OVERRIDES = ("desired_gap", "m_lower", "m_upper", "rho_inf", "decay", "kp", "kv")
+
+
+@dataclass(frozen=True)
+class Guards:
+    """Input and output guards of :class:`VehicleController` (see its docstring)."""
+
+    input_timeout: float = 0.1  # s
+    safe_command: float = 0.0  # N (dynamic) or m/s (kinematic)
+    max_range: float = 1000.0  # m, larger gaps are rejected as out of sensor range
+    max_speed: float = 100.0  # m/s, larger |speed| is rejected
+    funnel_clamp: float = 1.0e-3  # xi is clamped to (1 - funnel_clamp) of the funnel edge
+
+
+@dataclass(frozen=True)
+class PlatoonConfig:
+    """A validated platoon: N followers, their funnels, gains, limits and guards."""
+
+    source: str
+    vehicles: int
+    architecture: str
+    mode: str
+    rate_hz: float
+    collision_gap: float
+    connectivity_gap: float
+    funnels: tuple[Funnel, ...]  # index 0 is follower 1
+    kp: tuple[float, ...]
+    kv: tuple[float, ...]
+    velocity_funnel: VelocityFunnel
+    output_limit: float  # |u| [N] or |v_d| [m/s]; inf when unlimited
+    rate_limit: float | None
+    guards: Guards
+    raw: Mapping[str, Any] = field(repr=False, compare=False)
+
+    @property
+    def unit(self) -> str:
+        """Unit of the controller output."""
+        return "N" if self.mode == "dynamic" else "m/s"
+
+    def funnel(self, i: int) -> Funnel:
+        """Position funnel of follower ``i`` (1..N)."""
+        self._check_index(i)
+        return self.funnels[i - 1]
+
+    def controller(self, i: int, **kwargs: Any) -> VehicleController:
+        """A fresh :class:`VehicleController` for follower ``i`` (1..N).
+
+        Under BD, follower i < N also gets follower i+1's funnel (eq. v_d_bidirectional).
+        ``kwargs`` are passed through (for example an injected ``clock``).
+        """
+        self._check_index(i)
+        rear = self.funnels[i] if self.architecture == "bd" and i < self.vehicles else None
+        g = self.guards
+        return VehicleController(
+            self.funnels[i - 1],
+            kp=self.kp[i - 1],
+            kv=self.kv[i - 1],
+            architecture=self.architecture,
+            mode=self.mode,
+            rear=rear,
+            velocity_funnel=self.velocity_funnel,
+            output_limit=self.output_limit,
+            rate_limit=self.rate_limit,
+            input_timeout=g.input_timeout,
+            safe_command=g.safe_command,
+            max_range=g.max_range,
+            max_speed=g.max_speed,
+            funnel_clamp=g.funnel_clamp,
+            **kwargs,
+        )
+
+    def check_initial_gaps(self, gaps: Sequence[float]) -> list[str]:
+        """Problems that forbid engaging with these gaps (empty list: OK to engage).
+
+        Checks Assumption A1 (``Delta_col < gap_i < Delta_con``) and that every initial error
+        lies inside its funnel at t = 0, eq. (pp_t_zero), which overridden M's can make stricter.
+        """
+        if len(gaps) != self.vehicles:
+            return [f"expected {self.vehicles} gaps, got {len(gaps)}"]
+        problems = []
+        for i, (gap, funnel) in enumerate(zip(gaps, self.funnels), start=1):
+            if not (isinstance(gap, (int, float)) and math.isfinite(gap)):
+                problems.append(f"vehicle {i}: gap {gap!r} is not a finite number")
+            elif not self.collision_gap < gap < self.connectivity_gap:
+                problems.append(
+                    f"vehicle {i}: gap {gap:.4g} m is outside (Delta_col, Delta_con) = "
+                    f"({self.collision_gap:g}, {self.connectivity_gap:g}) m (Assumption A1)"
+                )
+            elif not funnel.contains(gap, 0.0):
+                problems.append(
+                    f"vehicle {i}: gap {gap:.4g} m is outside the initial funnel "
+                    f"({funnel.desired_gap - funnel.m_lower:g}, "
+                    f"{funnel.desired_gap + funnel.m_upper:g}) m (eq. pp_t_zero)"
+                )
+        return problems
+
+    def replace(self, section: str = "platoon", **values: Any) -> PlatoonConfig:
+        """A re-validated copy with ``values`` set in ``section`` (e.g. ``vehicles=25``)."""
+        data = copy.deepcopy(dict(self.raw))
+        data.setdefault(section, {}).update(values)
+        return parse_config(data, self.source)
+
+    def _check_index(self, i: int) -> None:
+        if not 1 <= i <= self.vehicles:
+            raise IndexError(f"vehicle index must be in 1..{self.vehicles}, got {i}")
+
+
+def load_config(path: str | Path) -> PlatoonConfig:
+    """Read and validate a YAML platoon configuration."""
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{source}: cannot read: {exc.strerror or exc}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{source}: not valid YAML: {exc}") from exc
+    return parse_config(data, source)
+
+
+def parse_config(data: Any, source: str = "<config>") -> PlatoonConfig:
+    """Validate an already-loaded mapping (as from YAML) into a :class:`PlatoonConfig`."""
+    return _Parser(source).parse(data)
+
+
+class _Parser:
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def error(self, key: str, reason: str) -> ConfigError:
+        return ConfigError(f"{self.source}: {key}: {reason}")
+
+    # --- typed accessors ----------------------------------------------------------------------
+    def mapping(self, value: Any, key: str) -> Mapping[str, Any]:
+        if not isinstance(value, Mapping):
+            raise self.error(key, f"must be a mapping, got {type(value).__name__}")
+        return value
+
+    def section(self, data: Mapping[str, Any], name: str) -> dict[str, Any]:
+        """The section with defaults filled in; unknown or missing required keys raise."""
+        given = self.mapping(data.get(name) or {}, name)
+        schema = SCHEMA[name]
+        unknown = sorted(set(given) - set(schema), key=str)
+        if unknown:
+            raise self.error(f"{name}.{unknown[0]}", f"unknown key (allowed: {', '.join(schema)})")
+        out = {}
+        for key, default in schema.items():
+            if key in given:
+                out[key] = given[key]
+            elif default is REQUIRED:
+                raise self.error(f"{name}.{key}", "required key is missing")
+            else:
+                out[key] = default
+        return out
+
+    def number(
+        self,
+        value: Any,
+        key: str,
+        *,
+        gt: float | None = None,
+        ge: float | None = None,
+        allow_inf: bool = False,
+    ) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self.error(key, f"must be a number, got {value!r}")
+        value = float(value)
+        if math.isnan(value) or (math.isinf(value) and not allow_inf):
+            raise self.error(key, f"must be finite, got {value!r}")
+        if gt is not None and not value > gt:
+            raise self.error(key, f"must be > {gt:g}, got {value:g}")
+        if ge is not None and not value >= ge:
+            raise self.error(key, f"must be >= {ge:g}, got {value:g}")
+        return value
+
+    def choice(self, value: Any, key: str, options: Sequence[str]) -> str:
+        if value not in options:
+            raise self.error(key, f"must be one of {', '.join(options)}, got {value!r}")
+        return value
+
+    # --- the document ---------------------------------------------------------------------------
+    def parse(self, data: Any) -> PlatoonConfig:
+        data = self.mapping(data, "<top level>")
+        allowed = (*SCHEMA, *OPTIONAL_SECTIONS)
+        unknown = sorted(set(data) - set(allowed), key=str)
+        if unknown:
+            raise self.error(str(unknown[0]), f"unknown section (allowed: {', '.join(allowed)})")
+        platoon = self.section(data, "platoon")
+        vehicles = platoon["vehicles"]
+        if isinstance(vehicles, bool) or not isinstance(vehicles, int) or vehicles < 1:
+            raise self.error("platoon.vehicles", f"must be an integer >= 1, got {vehicles!r}")
+        architecture = self.choice(platoon["architecture"], "platoon.architecture", ARCHITECTURES)
+        mode = self.choice(platoon["mode"], "platoon.mode", MODES)
+        rate_hz = self.number(platoon["rate_hz"], "platoon.rate_hz", gt=0)
+        collision = self.number(platoon["collision_gap"], "platoon.collision_gap", gt=0)
+        connectivity = self.number(platoon["connectivity_gap"], "platoon.connectivity_gap", gt=0)
+        if not collision < connectivity:
+            raise self.error(
+                "platoon.connectivity_gap",
+                f"must be > collision_gap = {collision:g}, got {connectivity:g}",
+            )
+        funnel = self.section(data, "funnel")
+        gains = self.section(data, "gains")
+        base = {
+            "desired_gap": platoon["desired_gap"],
+            "m_lower": funnel["m_lower"],
+            "m_upper": funnel["m_upper"],
+            "rho_inf": funnel["rho_inf"],
+            "decay": funnel["decay"],
+            "kp": gains["kp"],
+            "kv": gains["kv"],
+        }
+        keys = {
+            "desired_gap": "platoon.desired_gap",
+            "m_lower": "funnel.m_lower",
+            "m_upper": "funnel.m_upper",
+            "rho_inf": "funnel.rho_inf",
+            "decay": "funnel.decay",
+            "kp": "gains.kp",
+            "kv": "gains.kv",
+        }
+        overrides = self.vehicle_overrides(data.get("vehicles"), vehicles)
+        funnels, kps, kvs = [], [], []
+        for i in range(1, vehicles + 1):
+            values = dict(base)
+            where = dict(keys)
+            for key, value in overrides.get(i, {}).items():
+                values[key] = value
+                where[key] = f"vehicles.{i}.{key}"
+            funnels.append(self.funnel(values, where, collision, connectivity))
+            kps.append(self.number(values["kp"], where["kp"], gt=0))
+            kvs.append(self.number(values["kv"], where["kv"], gt=0))
+
+        vf = self.section(data, "velocity_funnel")
+        velocity_funnel = self.build(
+            VelocityFunnel,
+            "velocity_funnel",
+            {k: self.number(v, f"velocity_funnel.{k}") for k, v in vf.items()},
+        )
+        limits = self.section(data, "limits")
+        output_limit = (
+            math.inf
+            if limits["output"] is None
+            else self.number(limits["output"], "limits.output", gt=0)
+        )
+        rate_limit = (
+            None if limits["rate"] is None else self.number(limits["rate"], "limits.rate", gt=0)
+        )
+        guard_values = self.section(data, "guards")
+        guards = Guards(
+            input_timeout=self.number(
+                guard_values["input_timeout"], "guards.input_timeout", ge=0
+            ),
+            safe_command=self.number(guard_values["safe_command"], "guards.safe_command"),
+            max_range=self.number(guard_values["max_range"], "guards.max_range", gt=0),
+            max_speed=self.number(guard_values["max_speed"], "guards.max_speed", gt=0),
+            funnel_clamp=self.number(guard_values["funnel_clamp"], "guards.funnel_clamp", gt=0),
+        )
+        if not guards.funnel_clamp < 1:
+            raise self.error("guards.funnel_clamp", f"must be < 1, got {guards.funnel_clamp:g}")
+        if abs(guards.safe_command) > output_limit:
+            raise self.error(
+                "guards.safe_command",
+                f"|{guards.safe_command:g}| exceeds limits.output = {output_limit:g}",
+            )
+        if "simulation" in data:
+            self.mapping(data["simulation"], "simulation")  # validated by ppc_embedded.sim
+        return PlatoonConfig(
+            source=self.source,
+            vehicles=vehicles,
+            architecture=architecture,
+            mode=mode,
+            rate_hz=rate_hz,
+            collision_gap=collision,
+            connectivity_gap=connectivity,
+            funnels=tuple(funnels),
+            kp=tuple(kps),
+            kv=tuple(kvs),
+            velocity_funnel=velocity_funnel,
+            output_limit=output_limit,
+            rate_limit=rate_limit,
+            guards=guards,
+            raw=copy.deepcopy(dict(data)),
+        )
+
+    def vehicle_overrides(self, value: Any, vehicles: int) -> dict[int, dict[str, Any]]:
+        if value is None:
+            return {}
+        value = self.mapping(value, "vehicles")
+        out = {}
+        for index, entry in value.items():
+            if isinstance(index, bool) or not isinstance(index, int) or not 1 <= index <= vehicles:
+                raise self.error(
+                    f"vehicles.{index}", f"no such follower (platoon.vehicles = {vehicles})"
+                )
+            entry = self.mapping(entry, f"vehicles.{index}")
+            for key in entry:
+                if key not in VEHICLE_OVERRIDES:
+                    raise self.error(
+                        f"vehicles.{index}.{key}",
+                        f"not overridable per vehicle (allowed: {', '.join(VEHICLE_OVERRIDES)})",
+                    )
+            out[index] = dict(entry)
+        return out
+
+    def funnel(
+        self, values: dict[str, Any], where: dict[str, str], collision: float, connectivity: float
+    ) -> Funnel:
+        gap = self.number(values["desired_gap"], where["desired_gap"], gt=0)
+        if not collision < gap < connectivity:
+            raise self.error(
+                where["desired_gap"],
+                f"must lie strictly between collision_gap = {collision:g} and "
+                f"connectivity_gap = {connectivity:g}, got {gap:g}",
+            )
+        limits = dict(zip(("m_lower", "m_upper"), funnel_bounds(gap, collision, connectivity)))
+        bounds = {}
+        for key, limit in limits.items():
+            if values[key] is None:
+                bounds[key] = limit
+                continue
+            bounds[key] = self.number(values[key], where[key], gt=0)
+            if bounds[key] > limit * (1 + 1e-12):
+                side = "collisions" if key == "m_lower" else "connectivity loss"
+                raise self.error(
+                    where[key],
+                    f"{bounds[key]:g} exceeds {limit:g} (eq. M_upper+lower): the funnel would "
+                    f"admit {side}",
+                )
+        rho_inf = self.number(values["rho_inf"], where["rho_inf"], gt=0)
+        decay = self.number(values["decay"], where["decay"], gt=0)
+        return self.build(
+            Funnel,
+            where["rho_inf"],
+            {"desired_gap": gap, **bounds, "rho_inf": rho_inf, "decay": decay},
+        )
+
+    def build(self, cls: type, key: str, values: dict[str, Any]) -> Any:
+        """Construct ``cls(**values)``, turning its ValueError into a ConfigError at ``key``."""
+        try:
+            return cls(**values)
+        except ValueError as exc:
+            raise self.error(key, str(exc)) from None

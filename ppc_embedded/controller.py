@@ -1,0 +1,488 @@
+"""One follower's PPC controller: the law of :mod:`ppc_embedded.law` plus the guards a vehicle needs.
+
+The paper assumes perfect, continuous signals. A vehicle has sampled, noisy, sometimes missing
+ones, so around the law this class adds, each with a status flag (:class:`Status`):
+
+* input validation: a gap that is not a finite number in ``[0, max_range]`` or a speed that is
+  not finite within ``+-max_speed`` is rejected; the last valid sample is held for up to
+  ``input_timeout`` seconds, after which the controller outputs ``safe_command`` until valid
+  samples return;
+* funnel clamping: a normalised error that reaches its funnel edge is clamped to
+  ``(1 - funnel_clamp)`` of the edge, so ``log`` stays finite and the barrier keeps pushing back;
+* output limits: ``|output| <= output_limit`` and, optionally, ``|d output/dt| <= rate_limit``.
+
+``step`` allocates no containers: per tick it creates floats only, and stores the last tick's
+terms in ``__slots__`` for introspection.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from ppc_embedded.law import (
+    funnel_margin,
+    funnel_term,
+    modulated_error,
+    performance,
+    position_decay_floor,
+)
+
+__all__ = ["Funnel", "Status", "VehicleController", "VelocityFunnel"]
+
+ARCHITECTURES = ("pf", "bd")
+MODES = ("dynamic", "kinematic")
+
+
+class Status(enum.IntFlag):
+    """Bits of :attr:`VehicleController.flags` (also sent in the CAN/MAVLink status frames)."""
+
+    OK = 0
+    FUNNEL_VIOLATION = 1  #: a normalised error reached a funnel edge and was clamped inside it
+    SATURATED = 2  #: the output was clipped to +-output_limit
+    RATE_LIMITED = 4  #: the output change was clipped to rate_limit * dt
+    FRONT_GAP_INVALID = 8  #: this tick's front gap sample was rejected
+    REAR_GAP_INVALID = 16  #: this tick's rear gap sample was rejected (BD only)
+    SPEED_INVALID = 32  #: this tick's speed sample was rejected (dynamic mode only)
+    INPUT_HELD = 64  #: a rejected sample was replaced by the last valid one
+    INPUT_TIMEOUT = 128  #: an input has had no valid sample for input_timeout: safe command
+    NOT_ENGAGED = 256  #: no tick with all inputs valid yet: safe command
+
+
+_FUNNEL = int(Status.FUNNEL_VIOLATION)
+_SATURATED = int(Status.SATURATED)
+_RATE = int(Status.RATE_LIMITED)
+_FRONT_BAD = int(Status.FRONT_GAP_INVALID | Status.INPUT_HELD)
+_REAR_BAD = int(Status.REAR_GAP_INVALID | Status.INPUT_HELD)
+_SPEED_BAD = int(Status.SPEED_INVALID | Status.INPUT_HELD)
+_TIMEOUT = int(Status.INPUT_TIMEOUT)
+_HELD = int(Status.INPUT_HELD)
+_NOT_ENGAGED = int(Status.NOT_ENGAGED)
+_INF = math.inf
+
+
+def _require(ok: bool, message: str) -> None:
+    if not ok:
+        raise ValueError(message)
+
+
+def _finite_positive(name: str, value: float) -> None:
+    _require(math.isfinite(value) and value > 0.0, f"{name} must be finite and > 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class Funnel:
+    """Position funnel of one gap: ``-m_lower rho(t) < gap - desired_gap < m_upper rho(t)``.
+
+    ``rho`` follows eq. (performance_functions) with ``rho_inf`` in metres and ``decay`` = l.
+    """
+
+    desired_gap: float
+    m_lower: float
+    m_upper: float
+    rho_inf: float
+    decay: float
+
+    def __post_init__(self) -> None:
+        for name in ("desired_gap", "m_lower", "m_upper", "decay"):
+            _finite_positive(name, getattr(self, name))
+        m_max = max(self.m_lower, self.m_upper)
+        _require(
+            0.0 < self.rho_inf < m_max,
+            f"rho_inf must be > 0 and < max(m_lower, m_upper) = {m_max:g}, got {self.rho_inf!r}",
+        )
+
+    @property
+    def floor(self) -> float:
+        """Steady-state value of the normalised ``rho``."""
+        return position_decay_floor(self.rho_inf, self.m_lower, self.m_upper)
+
+    def rho(self, t: float) -> float:
+        """Normalised performance function, eq. (performance_functions)."""
+        return performance(t, 1.0, self.floor, self.decay)
+
+    def contains(self, gap: float, t: float = 0.0) -> bool:
+        """True when ``gap`` lies strictly inside the funnel at time ``t``, eq. (pp_inequalities)."""
+        e_p = gap - self.desired_gap
+        rho = self.rho(t)
+        return -self.m_lower * rho < e_p < self.m_upper * rho
+
+
+@dataclass(frozen=True)
+class VelocityFunnel:
+    """``rho_v(t) = (a |e_v(0)| + b) exp(-decay t) + c``, latched at the first tick (Section V-A)."""
+
+    a: float = 2.0
+    b: float = 0.0
+    c: float = 0.1
+    decay: float = 0.1
+
+    def __post_init__(self) -> None:
+        _require(
+            math.isfinite(self.a) and self.a >= 1.0,
+            f"a must be >= 1 so that rho_v(0) > |e_v(0)| for any e_v(0), got {self.a!r}",
+        )
+        _require(math.isfinite(self.b) and self.b >= 0.0, f"b must be >= 0, got {self.b!r}")
+        _finite_positive("c", self.c)
+        _finite_positive("decay", self.decay)
+
+    def initial(self, e_v0: float) -> float:
+        """``rho_v(0)``, which exceeds ``|e_v0|`` because a >= 1 and c > 0."""
+        return self.a * abs(e_v0) + self.b + self.c
+
+
+class VehicleController:
+    """PPC for follower i: ``step(t, front_gap, rear_gap, speed)`` returns u [N] or v_d [m/s].
+
+    ``architecture`` is ``"pf"`` (eq. v_d_predecessor_f) or ``"bd"`` (eq. v_d_bidirectional,
+    needs ``rear``: the follower's funnel, ``None`` for the last vehicle). ``mode`` is
+    ``"dynamic"`` (returns the force u of eq. u) or ``"kinematic"`` (returns v_d, the velocity
+    set-point, as in the paper's robot experiment).
+
+    After each step the terms of that tick are readable: ``e_p``, ``rho_p``, ``xi_p``,
+    ``eps_p``, ``v_d``, ``e_v``, ``rho_v``, ``xi_v``, ``eps_v``, ``output``, ``flags``/``status``,
+    ``position_margin``, ``rear_margin``, ``velocity_margin`` and ``funnel_margin``.
+    """
+
+    __slots__ = (
+        "architecture",
+        "mode",
+        "front",
+        "rear",
+        "velocity_funnel",
+        "kp",
+        "kv",
+        "output_limit",
+        "rate_limit",
+        "input_timeout",
+        "safe_command",
+        "max_range",
+        "max_speed",
+        "funnel_clamp",
+        "clock",
+        # precomputed constants of the hot path
+        "_front_desired",
+        "_front_m_lower",
+        "_front_m_upper",
+        "_front_floor",
+        "_front_decay",
+        "_rear_desired",
+        "_rear_m_lower",
+        "_rear_m_upper",
+        "_rear_floor",
+        "_rear_decay",
+        "_rho_v_inf",
+        "_rho_v_decay",
+        "_xi_front_min",
+        "_xi_front_max",
+        "_xi_rear_min",
+        "_xi_rear_max",
+        "_xi_v_max",
+        "_bidirectional",
+        "_kinematic",
+        "_has_rate_limit",
+        # state
+        "_engaged",
+        "_t0",
+        "_clock_t0",
+        "_last_t",
+        "_front_gap",
+        "_front_t",
+        "_rear_gap",
+        "_rear_t",
+        "_speed",
+        "_speed_t",
+        "_rho_v0",
+        # last tick, for introspection
+        "e_p",
+        "rho_p",
+        "xi_p",
+        "e_rear",
+        "rho_rear",
+        "xi_rear",
+        "v_d",
+        "e_v",
+        "rho_v",
+        "xi_v",
+        "output",
+        "flags",
+    )
+
+    def __init__(
+        self,
+        front: Funnel,
+        *,
+        kp: float,
+        kv: float = 1.0,
+        architecture: str = "pf",
+        mode: str = "dynamic",
+        rear: Funnel | None = None,
+        velocity_funnel: VelocityFunnel | None = None,
+        output_limit: float = math.inf,
+        rate_limit: float | None = None,
+        input_timeout: float = 0.1,
+        safe_command: float = 0.0,
+        max_range: float = 1.0e3,
+        max_speed: float = 100.0,
+        funnel_clamp: float = 1.0e-3,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        _require(architecture in ARCHITECTURES, f"architecture must be one of {ARCHITECTURES}")
+        _require(mode in MODES, f"mode must be one of {MODES}, got {mode!r}")
+        _require(
+            rear is None or architecture == "bd", "rear funnel given but architecture is 'pf'"
+        )
+        _finite_positive("kp", kp)
+        _finite_positive("kv", kv)
+        _require(output_limit > 0.0, f"output_limit must be > 0, got {output_limit!r}")
+        _require(
+            rate_limit is None or (math.isfinite(rate_limit) and rate_limit > 0.0),
+            f"rate_limit must be None or finite and > 0, got {rate_limit!r}",
+        )
+        _require(
+            math.isfinite(input_timeout) and input_timeout >= 0.0,
+            f"input_timeout must be finite and >= 0, got {input_timeout!r}",
+        )
+        _require(
+            math.isfinite(safe_command) and abs(safe_command) <= output_limit,
+            f"safe_command must be finite and within +-output_limit, got {safe_command!r}",
+        )
+        _finite_positive("max_range", max_range)
+        _finite_positive("max_speed", max_speed)
+        _require(0.0 < funnel_clamp < 1.0, f"funnel_clamp must be in (0, 1), got {funnel_clamp!r}")
+        self.architecture = architecture
+        self.mode = mode
+        self.front = front
+        self.rear = rear
+        self.velocity_funnel = velocity_funnel or VelocityFunnel()
+        self.kp = float(kp)
+        self.kv = float(kv)
+        self.output_limit = float(output_limit)
+        self.rate_limit = rate_limit
+        self.input_timeout = float(input_timeout)
+        self.safe_command = float(safe_command)
+        self.max_range = float(max_range)
+        self.max_speed = float(max_speed)
+        self.funnel_clamp = float(funnel_clamp)
+        self.clock = clock
+        inside = 1.0 - self.funnel_clamp
+        self._front_desired = front.desired_gap
+        self._front_m_lower = front.m_lower
+        self._front_m_upper = front.m_upper
+        self._front_floor = front.floor
+        self._front_decay = front.decay
+        self._xi_front_min = -front.m_lower * inside
+        self._xi_front_max = front.m_upper * inside
+        self._bidirectional = rear is not None
+        rear_or_front = rear or front  # PF: unused copies, so that every slot is a float
+        self._rear_desired = rear_or_front.desired_gap
+        self._rear_m_lower = rear_or_front.m_lower
+        self._rear_m_upper = rear_or_front.m_upper
+        self._rear_floor = rear_or_front.floor
+        self._rear_decay = rear_or_front.decay
+        self._xi_rear_min = -rear_or_front.m_lower * inside
+        self._xi_rear_max = rear_or_front.m_upper * inside
+        self._rho_v_inf = self.velocity_funnel.c
+        self._rho_v_decay = self.velocity_funnel.decay
+        self._xi_v_max = inside
+        self._kinematic = mode == "kinematic"
+        self._has_rate_limit = rate_limit is not None
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all state: the next valid tick engages again and latches ``rho_v`` anew."""
+        self._engaged = False
+        self._t0 = 0.0
+        self._clock_t0 = math.nan
+        self._last_t = -math.inf
+        self._front_gap = self._rear_gap = self._speed = 0.0
+        self._front_t = self._rear_t = self._speed_t = -math.inf
+        self._rho_v0 = math.nan
+        self.e_p = self.xi_p = self.e_rear = self.xi_rear = 0.0
+        self.v_d = self.e_v = self.xi_v = 0.0
+        self.rho_p = self.rho_rear = self.rho_v = 1.0
+        self.output = 0.0
+        self.flags = _NOT_ENGAGED
+
+    @property
+    def engaged(self) -> bool:
+        """True once a tick with all inputs valid has latched the funnels."""
+        return self._engaged
+
+    @property
+    def status(self) -> Status:
+        """The last tick's flags as a :class:`Status`."""
+        return Status(self.flags)
+
+    def __call__(self, front_gap: float, rear_gap: float | None, speed: float | None) -> float:
+        """``step`` with ``t`` read from the injected ``clock``, counted from the first call."""
+        now = self.clock()
+        if self._clock_t0 != self._clock_t0:
+            self._clock_t0 = now
+        return self.step(now - self._clock_t0, front_gap, rear_gap, speed)
+
+    def step(
+        self, t: float, front_gap: float, rear_gap: float | None, speed: float | None
+    ) -> float:
+        """One control tick; returns the force u [N] (dynamic) or v_d [m/s] (kinematic).
+
+        ``t``: seconds since engagement, non-decreasing; ``front_gap`` = p_{i-1} - p_i;
+        ``rear_gap`` = p_i - p_{i+1} (BD only, else ignored); ``speed`` = v_i (dynamic only).
+        """
+        if not self._last_t <= t < _INF:
+            raise ValueError(f"t must be finite and non-decreasing, got {t!r} after {self._last_t!r}")
+        flags = 0
+        timeout = self.input_timeout
+        try:
+            valid = 0.0 <= front_gap <= self.max_range
+        except TypeError:
+            valid = False
+        if valid:
+            self._front_gap = front_gap
+            self._front_t = t
+        elif t - self._front_t <= timeout:
+            flags = _FRONT_BAD
+            front_gap = self._front_gap
+        else:
+            flags = _FRONT_BAD | _TIMEOUT
+        if self._bidirectional:
+            try:
+                valid = 0.0 <= rear_gap <= self.max_range
+            except TypeError:
+                valid = False
+            if valid:
+                self._rear_gap = rear_gap
+                self._rear_t = t
+            elif t - self._rear_t <= timeout:
+                flags |= _REAR_BAD
+                rear_gap = self._rear_gap
+            else:
+                flags |= _REAR_BAD | _TIMEOUT
+        if not self._kinematic:
+            try:
+                valid = -self.max_speed <= speed <= self.max_speed
+            except TypeError:
+                valid = False
+            if valid:
+                self._speed = speed
+                self._speed_t = t
+            elif t - self._speed_t <= timeout:
+                flags |= _SPEED_BAD
+                speed = self._speed
+            else:
+                flags |= _SPEED_BAD | _TIMEOUT
+        if flags & _TIMEOUT or (flags and not self._engaged):
+            # Nothing valid to hold on to, or not engaged yet: the documented safe command.
+            flags &= ~_HELD
+            if not self._engaged:
+                flags |= _NOT_ENGAGED
+            output = self.safe_command
+        else:
+            if not self._engaged:
+                self._engaged = True
+                self._t0 = t
+            tau = t - self._t0
+            rho = performance(tau, 1.0, self._front_floor, self._front_decay)
+            e_p = front_gap - self._front_desired
+            xi = e_p / rho
+            if xi >= self._xi_front_max:
+                xi = self._xi_front_max
+                flags |= _FUNNEL
+            elif xi <= self._xi_front_min:
+                xi = self._xi_front_min
+                flags |= _FUNNEL
+            output = funnel_term(xi, rho, self._front_m_lower, self._front_m_upper)
+            self.e_p = e_p
+            self.rho_p = rho
+            self.xi_p = xi
+            if self._bidirectional:  # row i of S^T: minus the follower's term, eq. (v_d_bidirectional)
+                rho = performance(tau, 1.0, self._rear_floor, self._rear_decay)
+                e_p = rear_gap - self._rear_desired
+                xi = e_p / rho
+                if xi >= self._xi_rear_max:
+                    xi = self._xi_rear_max
+                    flags |= _FUNNEL
+                elif xi <= self._xi_rear_min:
+                    xi = self._xi_rear_min
+                    flags |= _FUNNEL
+                output -= funnel_term(xi, rho, self._rear_m_lower, self._rear_m_upper)
+                self.e_rear = e_p
+                self.rho_rear = rho
+                self.xi_rear = xi
+            output *= self.kp
+            self.v_d = output
+            if not self._kinematic:  # velocity stage, eqs. (ksi_v)-(u)
+                e_v = speed - output
+                if self._rho_v0 != self._rho_v0:  # NaN until the first engaged tick latches it
+                    self._rho_v0 = self.velocity_funnel.initial(e_v)
+                rho = performance(tau, self._rho_v0, self._rho_v_inf, self._rho_v_decay)
+                xi = e_v / rho
+                if xi >= self._xi_v_max:
+                    xi = self._xi_v_max
+                    flags |= _FUNNEL
+                elif xi <= -self._xi_v_max:
+                    xi = -self._xi_v_max
+                    flags |= _FUNNEL
+                output = -self.kv * funnel_term(xi, rho, 1.0, 1.0)
+                self.e_v = e_v
+                self.rho_v = rho
+                self.xi_v = xi
+
+        limit = self.output_limit
+        if output > limit:
+            output = limit
+            flags |= _SATURATED
+        elif output < -limit:
+            output = -limit
+            flags |= _SATURATED
+        if self._has_rate_limit:
+            max_step = self.rate_limit * (t - self._last_t)
+            previous = self.output
+            if output > previous + max_step:
+                output = previous + max_step
+                flags |= _RATE
+            elif output < previous - max_step:
+                output = previous - max_step
+                flags |= _RATE
+        self._last_t = t
+        self.output = output
+        self.flags = flags
+        return output
+
+    # --- derived introspection (computed on read, nothing stored per tick) -------------------
+    @property
+    def eps_p(self) -> float:
+        """Modulated position error of the last tick, eq. (epsilon_p)."""
+        return modulated_error(self.xi_p, self.front.m_lower, self.front.m_upper)
+
+    @property
+    def eps_v(self) -> float:
+        """Modulated velocity error of the last tick, eq. (epsilon_v)."""
+        return modulated_error(self.xi_v, 1.0, 1.0)
+
+    @property
+    def position_margin(self) -> float:
+        """Funnel margin of the front gap (1 centred, 0 on an edge, < 0 outside), unclamped."""
+        return funnel_margin(self.e_p / self.rho_p, self.front.m_lower, self.front.m_upper)
+
+    @property
+    def rear_margin(self) -> float:
+        """Funnel margin of the follower's gap (BD); 1.0 when there is no rear term."""
+        if self.rear is None:
+            return 1.0
+        return funnel_margin(self.e_rear / self.rho_rear, self.rear.m_lower, self.rear.m_upper)
+
+    @property
+    def velocity_margin(self) -> float:
+        """Funnel margin of the velocity error (dynamic mode); 1.0 in kinematic mode."""
+        if self._kinematic:
+            return 1.0
+        return funnel_margin(self.e_v / self.rho_v, 1.0, 1.0)
+
+    @property
+    def funnel_margin(self) -> float:
+        """The smallest of the three margins: how close the last tick came to any funnel edge."""
+        return min(self.position_margin, self.rear_margin, self.velocity_margin)

@@ -1,0 +1,86 @@
+"""The prescribed-performance control law of Verginis et al., standard library only.
+
+Every function is written with arithmetic operators and ``xp.exp`` / ``xp.log`` so that the
+same code serves one vehicle (``xp=math``, floats) and a whole platoon at once (``xp=numpy``,
+arrays). Equation labels are the paper's ``\\label`` names.
+
+Conventions: ``rho`` is the *normalised* performance function of eq. (performance_functions)
+(``rho(0) = 1``); the funnel on the position error is ``-m_lower*rho < e_p < m_upper*rho``
+(eq. pp_inequalities), so the normalised error ``xi = e_p / rho`` (eq. ksi_p) must stay in
+``(-m_lower, m_upper)``. The velocity stage is the same construction with ``m_lower = m_upper = 1``
+and ``rho = rho_v`` (eqs. ksi_v, r_v, epsilon_v).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+__all__ = [
+    "funnel_bounds",
+    "funnel_margin",
+    "funnel_term",
+    "modulated_error",
+    "performance",
+    "position_decay_floor",
+    "transformation_gain",
+]
+
+
+def funnel_bounds(
+    desired_gap: float, collision_gap: float, connectivity_gap: float
+) -> tuple[float, float]:
+    """``(m_lower, m_upper)`` from the gap limits, eq. (M_upper+lower)."""
+    return desired_gap - collision_gap, connectivity_gap - desired_gap
+
+
+def position_decay_floor(rho_inf: float, m_lower: float, m_upper: float) -> float:
+    """Steady-state value ``rho_inf / max(m_lower, m_upper)`` of eq. (performance_functions)."""
+    return rho_inf / max(m_lower, m_upper)
+
+
+def performance(t: Any, rho_0: Any, rho_inf: Any, decay: Any, xp: Any = math) -> Any:
+    """``(rho_0 - rho_inf) exp(-decay t) + rho_inf``.
+
+    With ``rho_0 = 1`` and ``rho_inf = position_decay_floor(...)`` this is eq.
+    (performance_functions); with ``rho_0 = a|e_v(0)| + b + c`` and ``rho_inf = c`` it is the
+    velocity funnel ``rho_v`` of Section V-A.
+    """
+    return (rho_0 - rho_inf) * xp.exp(-decay * t) + rho_inf
+
+
+def modulated_error(xi: Any, m_lower: Any, m_upper: Any, xp: Any = math) -> Any:
+    """``eps = ln((1 + xi/m_lower) / (1 - xi/m_upper))``, eqs. (epsilon_p), (epsilon_v)."""
+    return xp.log((1.0 + xi / m_lower) / (1.0 - xi / m_upper))
+
+
+def transformation_gain(xi: Any, m_lower: Any, m_upper: Any) -> Any:
+    """``r = (1/m_lower + 1/m_upper) / ((1 + xi/m_lower)(1 - xi/m_upper))``, eqs. (r_p), (r_v).
+
+    ``r`` is ``d eps / d xi``: positive inside the funnel, unbounded at its edges.
+    """
+    return (1.0 / m_lower + 1.0 / m_upper) / ((1.0 + xi / m_lower) * (1.0 - xi / m_upper))
+
+
+def funnel_term(xi: Any, rho: Any, m_lower: Any, m_upper: Any, xp: Any = math) -> Any:
+    """``rho^-1 r(xi) eps(xi)``: the building block of every output of the law.
+
+    eq. (v_d_predecessor_f):  ``v_d_i = kp * funnel_term(xi_p_i, rho_p_i, M_i)``
+    eq. (v_d_bidirectional):  ``v_d_i = kp * (funnel_term_i - funnel_term_{i+1})`` (row i of S^T)
+    eq. (u):                  ``u_i = -kv * funnel_term(xi_v_i, rho_v_i, 1, 1)``
+
+    Written out (not composed of the two functions above) because it runs on every tick.
+    """
+    below = 1.0 + xi / m_lower
+    above = 1.0 - xi / m_upper
+    return (1.0 / m_lower + 1.0 / m_upper) / (below * above) * xp.log(below / above) / rho
+
+
+def funnel_margin(xi: Any, m_lower: Any, m_upper: Any, xp: Any = math) -> Any:
+    """Fraction of the funnel left on the nearer side: 1 at ``xi = 0``, 0 on an edge, < 0 outside.
+
+    ``min((xi + m_lower)/m_lower, (m_upper - xi)/m_upper)``; for the velocity stage use 1, 1.
+    """
+    if xp is math:
+        return min(1.0 + xi / m_lower, 1.0 - xi / m_upper)
+    return xp.minimum(1.0 + xi / m_lower, 1.0 - xi / m_upper)

@@ -1,0 +1,77 @@
+"""Property tests: any feasible configuration, any inputs -> a finite output within limits."""
+
+import math
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ppc_embedded import Funnel, Status, VehicleController, VelocityFunnel
+
+positive = st.floats(min_value=1e-3, max_value=1e3)
+gain = st.floats(min_value=1e-6, max_value=1e6)
+anything = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([math.nan, math.inf, -math.inf, -1.0, 0.0, 1e300, -1e300, None]),
+)
+
+
+@st.composite
+def funnels(draw):
+    desired = draw(positive)
+    m_lower = draw(st.floats(min_value=1e-3, max_value=0.999)) * desired
+    m_upper = draw(positive)
+    rho_inf = draw(st.floats(min_value=1e-3, max_value=0.99)) * max(m_lower, m_upper)
+    return Funnel(desired, m_lower, m_upper, rho_inf, draw(st.floats(1e-3, 1e2)))
+
+
+@st.composite
+def controllers(draw):
+    architecture = draw(st.sampled_from(["pf", "bd"]))
+    limit = draw(st.one_of(st.just(math.inf), positive))
+    return VehicleController(
+        draw(funnels()),
+        kp=draw(gain),
+        kv=draw(gain),
+        architecture=architecture,
+        mode=draw(st.sampled_from(["dynamic", "kinematic"])),
+        rear=draw(funnels()) if architecture == "bd" and draw(st.booleans()) else None,
+        velocity_funnel=VelocityFunnel(
+            a=draw(st.floats(1.0, 10.0)), b=draw(st.floats(0.0, 10.0)),
+            c=draw(st.floats(1e-3, 10.0)), decay=draw(st.floats(1e-3, 10.0))),
+        output_limit=limit,
+        rate_limit=draw(st.one_of(st.none(), positive)),
+        input_timeout=draw(st.floats(0.0, 1.0)),
+        safe_command=draw(st.floats(-1.0, 1.0)) * min(limit, 1e3),
+        funnel_clamp=draw(st.floats(1e-9, 0.5)),
+    )
+
+
+inputs = st.tuples(
+    st.floats(min_value=0.0, max_value=10.0),  # time increment
+    st.one_of(anything, st.floats(0.0, 2e3)),  # front gap
+    st.one_of(anything, st.floats(0.0, 2e3)),  # rear gap
+    st.one_of(anything, st.floats(-200.0, 200.0)),  # speed
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(controllers(), st.lists(inputs, min_size=1, max_size=40))
+def test_output_always_finite_and_within_limits(controller, ticks):
+    t = 0.0
+    previous = None
+    for dt, front, rear, speed in ticks:
+        t_previous, t = t, t + dt
+        out = controller.step(t, front, rear, speed)
+        assert isinstance(out, float) and math.isfinite(out)
+        assert abs(out) <= controller.output_limit
+        assert out == controller.output
+        if controller.rate_limit is not None and previous is not None:
+            allowed = controller.rate_limit * (t - t_previous)
+            assert abs(out - previous) <= allowed + 1e-12 * max(1.0, abs(out))
+        status = controller.status
+        if status & (Status.INPUT_TIMEOUT | Status.NOT_ENGAGED) and not status & (
+            Status.RATE_LIMITED | Status.SATURATED
+        ):
+            assert out == controller.safe_command
+        previous = out
+    assert math.isfinite(controller.funnel_margin)
