@@ -137,7 +137,7 @@ class PlatoonConfig:
         if len(gaps) != self.vehicles:
             return [f"expected {self.vehicles} gaps, got {len(gaps)}"]
         problems = []
-        for i, (gap, funnel) in enumerate(zip(gaps, self.funnels), start=1):
+        for i, (gap, funnel) in enumerate(zip(gaps, self.funnels, strict=True), start=1):
             if not (isinstance(gap, (int, float)) and math.isfinite(gap)):
                 problems.append(f"vehicle {i}: gap {gap!r} is not a finite number")
             elif not self.collision_gap < gap < self.connectivity_gap:
@@ -308,9 +308,7 @@ class _Parser:
         )
         guard_values = self.section(data, "guards")
         guards = Guards(
-            input_timeout=self.number(
-                guard_values["input_timeout"], "guards.input_timeout", ge=0
-            ),
+            input_timeout=self.number(guard_values["input_timeout"], "guards.input_timeout", ge=0),
             safe_command=self.number(guard_values["safe_command"], "guards.safe_command"),
             max_range=self.number(guard_values["max_range"], "guards.max_range", gt=0),
             max_speed=self.number(guard_values["max_speed"], "guards.max_speed", gt=0),
@@ -373,7 +371,9 @@ class _Parser:
                 f"must lie strictly between collision_gap = {collision:g} and "
                 f"connectivity_gap = {connectivity:g}, got {gap:g}",
             )
-        limits = dict(zip(("m_lower", "m_upper"), funnel_bounds(gap, collision, connectivity)))
+        limits = dict(
+            zip(("m_lower", "m_upper"), funnel_bounds(gap, collision, connectivity), strict=True)
+        )
         bounds = {}
         for key, limit in limits.items():
             if values[key] is None:

@@ -1,4 +1,4 @@
-"""One follower's PPC controller: the law of :mod:`ppc_embedded.law` plus the guards a vehicle needs.
+"""One follower's PPC controller: the law of :mod:`ppc_embedded.law` plus a vehicle's guards.
 
 The paper assumes perfect, continuous signals. A vehicle has sampled, noisy, sometimes missing
 ones, so around the law this class adds, each with a status flag (:class:`Status`):
@@ -105,7 +105,7 @@ class Funnel:
         return performance(t, 1.0, self.floor, self.decay)
 
     def contains(self, gap: float, t: float = 0.0) -> bool:
-        """True when ``gap`` lies strictly inside the funnel at time ``t``, eq. (pp_inequalities)."""
+        """True when ``gap`` is strictly inside the funnel at time ``t``, eq. (pp_inequalities)."""
         e_p = gap - self.desired_gap
         rho = self.rho(t)
         return -self.m_lower * rho < e_p < self.m_upper * rho
@@ -113,7 +113,7 @@ class Funnel:
 
 @dataclass(frozen=True)
 class VelocityFunnel:
-    """``rho_v(t) = (a |e_v(0)| + b) exp(-decay t) + c``, latched at the first tick (Section V-A)."""
+    """``rho_v(t) = (a |e_v(0)| + b) exp(-decay t) + c``, latched at the first tick (Sec. V-A)."""
 
     a: float = 2.0
     b: float = 0.0
@@ -232,9 +232,7 @@ class VehicleController:
     ) -> None:
         _require(architecture in ARCHITECTURES, f"architecture must be one of {ARCHITECTURES}")
         _require(mode in MODES, f"mode must be one of {MODES}, got {mode!r}")
-        _require(
-            rear is None or architecture == "bd", "rear funnel given but architecture is 'pf'"
-        )
+        _require(rear is None or architecture == "bd", "rear funnel given but architecture is 'pf'")
         _finite_positive("kp", kp)
         _finite_positive("kv", kv)
         _require(output_limit > 0.0, f"output_limit must be > 0, got {output_limit!r}")
@@ -333,7 +331,9 @@ class VehicleController:
         ``rear_gap`` = p_i - p_{i+1} (BD only, else ignored); ``speed`` = v_i (dynamic only).
         """
         if not self._last_t <= t < _INF:
-            raise ValueError(f"t must be finite and non-decreasing, got {t!r} after {self._last_t!r}")
+            raise ValueError(
+                f"t must be finite and non-decreasing, got {t!r} after {self._last_t!r}"
+            )
         flags = 0
         timeout = self.input_timeout
         try:
@@ -398,7 +398,9 @@ class VehicleController:
             self.e_p = e_p
             self.rho_p = rho
             self.xi_p = xi
-            if self._bidirectional:  # row i of S^T: minus the follower's term, eq. (v_d_bidirectional)
+            if (
+                self._bidirectional
+            ):  # row i of S^T: minus the follower's term, eq. (v_d_bidirectional)
                 rho = performance(tau, 1.0, self._rear_floor, self._rear_decay)
                 e_p = rear_gap - self._rear_desired
                 xi = e_p / rho

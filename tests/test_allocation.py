@@ -20,7 +20,9 @@ def run(controller, ticks, t0=0.0):
 
 def ppc_bytes(snapshot) -> int:
     return sum(
-        s.size for s in snapshot.statistics("filename") if s.traceback[0].filename.startswith(PACKAGE)
+        s.size
+        for s in snapshot.statistics("filename")
+        if s.traceback[0].filename.startswith(PACKAGE)
     )
 
 
@@ -61,13 +63,25 @@ def test_tracemalloc_would_see_a_leak(paper_pf):
     finally:
         tracemalloc.stop()
     here = sum(s.size for s in after.statistics("filename") if s.traceback[0].filename == __file__)
-    here -= sum(s.size for s in before.statistics("filename")
-                if s.traceback[0].filename == __file__)
+    here -= sum(
+        s.size for s in before.statistics("filename") if s.traceback[0].filename == __file__
+    )
     assert here > 1000 * 56
 
 
-BUILD_OPS = {"BUILD_LIST", "BUILD_TUPLE", "BUILD_MAP", "BUILD_SET", "BUILD_CONST_KEY_MAP",
-             "LIST_APPEND", "SET_ADD", "MAP_ADD", "LIST_EXTEND", "DICT_UPDATE", "BUILD_SLICE"}
+BUILD_OPS = {
+    "BUILD_LIST",
+    "BUILD_TUPLE",
+    "BUILD_MAP",
+    "BUILD_SET",
+    "BUILD_CONST_KEY_MAP",
+    "LIST_APPEND",
+    "SET_ADD",
+    "MAP_ADD",
+    "LIST_EXTEND",
+    "DICT_UPDATE",
+    "BUILD_SLICE",
+}
 
 
 def test_hot_path_bytecode_builds_no_containers():
@@ -80,6 +94,9 @@ def test_hot_path_bytecode_builds_no_containers():
     for function in (VehicleController.step, law.performance, law.funnel_term):
         ops = {ins.opname for ins in dis.get_instructions(function)}
         assert not ops & BUILD_OPS, f"{function.__qualname__} builds containers: {ops & BUILD_OPS}"
-        called = {ins.argval for ins in dis.get_instructions(function)
-                  if ins.opname in ("LOAD_GLOBAL", "LOAD_METHOD", "LOAD_ATTR")}
+        called = {
+            ins.argval
+            for ins in dis.get_instructions(function)
+            if ins.opname in ("LOAD_GLOBAL", "LOAD_METHOD", "LOAD_ATTR")
+        }
         assert not called & {"list", "dict", "tuple", "set", "Status"}, called

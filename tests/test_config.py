@@ -50,7 +50,9 @@ def test_shipped_robot_config(robots):
     f = robots.funnel(1)
     assert (f.desired_gap, f.m_lower, f.m_upper) == (0.2, 0.15, 0.45)
     assert robots.collision_gap == 0.05 and robots.connectivity_gap == 0.65
-    assert f.floor == pytest.approx(0.22) and 1 - f.floor == pytest.approx(0.78)  # 0.78 e^-0.5t + 0.22
+    assert f.floor == pytest.approx(0.22) and 1 - f.floor == pytest.approx(
+        0.78
+    )  # 0.78 e^-0.5t + 0.22
     assert f.decay == 0.5 and robots.kp == (0.001,) * 4 and robots.output_limit == 0.5
 
 
@@ -76,7 +78,7 @@ def test_per_vehicle_overrides_and_default_m():
 def test_replace_revalidates():
     cfg = parse_config(BASE)
     assert cfg.replace(vehicles=25).vehicles == 25
-    with pytest.raises(ConfigError, match="platoon.architecture"):
+    with pytest.raises(ConfigError, match=r"platoon\.architecture"):
         cfg.replace(architecture="ring")
 
 
@@ -102,14 +104,14 @@ def test_load_config_reads_files(tmp_path):
 
 
 def test_missing_file():
-    with pytest.raises(ConfigError, match="nope.yaml: cannot read"):
+    with pytest.raises(ConfigError, match=r"nope\.yaml: cannot read"):
         load_config("nope.yaml")
 
 
 def test_invalid_yaml(tmp_path):
     path = tmp_path / "bad.yaml"
     path.write_text("platoon: [1, 2\n")
-    with pytest.raises(ConfigError, match="bad.yaml: <top level>|not valid YAML"):
+    with pytest.raises(ConfigError, match=r"bad\.yaml: not valid YAML"):
         load_config(path)
 
 
@@ -147,8 +149,11 @@ def test_invalid_yaml(tmp_path):
         (with_("guards.input_timeout", -1), "guards.input_timeout", ">= 0"),
         (with_("guards.funnel_clamp", 1.0), "guards.funnel_clamp", "< 1"),
         (with_("guards.max_range", math.inf), "guards.max_range", "finite"),
-        (with_("limits.output", 10, with_("guards.safe_command", -20)), "guards.safe_command",
-         "exceeds limits.output"),
+        (
+            with_("limits.output", 10, with_("guards.safe_command", -20)),
+            "guards.safe_command",
+            "exceeds limits.output",
+        ),
         (with_("vehicles.4", {"kp": 1.0}), "vehicles.4", "no such follower"),
         (with_("vehicles.2.mode", "kinematic"), "vehicles.2.mode", "not overridable"),
         (with_("vehicles.2.kp", -1.0), "vehicles.2.kp", "> 0"),

@@ -32,8 +32,13 @@ def test_pf_dynamic_matches_hand_computation():
     xi = 0.5 / rho_p
     assert c.rho_p == pytest.approx(rho_p, rel=1e-13)
     assert c.xi_p == pytest.approx(xi, rel=1e-13)
-    v_d = 0.1 * (2 / 3.8) / ((1 + xi / 3.8) * (1 - xi / 3.8)) * math.log(
-        (1 + xi / 3.8) / (1 - xi / 3.8)) / rho_p
+    v_d = (
+        0.1
+        * (2 / 3.8)
+        / ((1 + xi / 3.8) * (1 - xi / 3.8))
+        * math.log((1 + xi / 3.8) / (1 - xi / 3.8))
+        / rho_p
+    )
     assert c.v_d == pytest.approx(v_d, rel=1e-13)
     assert c.eps_p == pytest.approx(math.log((1 + xi / 3.8) / (1 - xi / 3.8)), rel=1e-13)
     rho_v = 2 * abs(e_v0) * math.exp(-1.0) + 0.1
@@ -105,8 +110,9 @@ def test_invalid_speed_is_held_then_safe(bad):
 
 
 def test_invalid_rear_gap_under_bd():
-    c = VehicleController(FRONT, kp=1.0, architecture="bd", rear=REAR, mode="kinematic",
-                          input_timeout=0.0)
+    c = VehicleController(
+        FRONT, kp=1.0, architecture="bd", rear=REAR, mode="kinematic", input_timeout=0.0
+    )
     c.step(0.0, 4.0, 5.0, None)
     assert c.step(0.01, 4.0, math.nan, None) == 0.0
     assert c.status == Status.REAR_GAP_INVALID | Status.INPUT_TIMEOUT

@@ -73,7 +73,7 @@ def test_law_vectorises_with_numpy():
     xi = np.array([-0.1, 0.0, 0.3])
     rho = np.array([0.5, 0.7, 0.9])
     vec = law.funnel_term(xi, rho, 0.15, 0.45, xp=np)
-    scalar = [law.funnel_term(float(x), float(r), 0.15, 0.45) for x, r in zip(xi, rho)]
+    scalar = [law.funnel_term(float(x), float(r), 0.15, 0.45) for x, r in zip(xi, rho, strict=True)]
     np.testing.assert_allclose(vec, scalar, rtol=0, atol=0)
     np.testing.assert_array_equal(
         law.funnel_margin(xi, 0.15, 0.45, xp=np),

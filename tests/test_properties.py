@@ -36,8 +36,11 @@ def controllers(draw):
         mode=draw(st.sampled_from(["dynamic", "kinematic"])),
         rear=draw(funnels()) if architecture == "bd" and draw(st.booleans()) else None,
         velocity_funnel=VelocityFunnel(
-            a=draw(st.floats(1.0, 10.0)), b=draw(st.floats(0.0, 10.0)),
-            c=draw(st.floats(1e-3, 10.0)), decay=draw(st.floats(1e-3, 10.0))),
+            a=draw(st.floats(1.0, 10.0)),
+            b=draw(st.floats(0.0, 10.0)),
+            c=draw(st.floats(1e-3, 10.0)),
+            decay=draw(st.floats(1e-3, 10.0)),
+        ),
         output_limit=limit,
         rate_limit=draw(st.one_of(st.none(), positive)),
         input_timeout=draw(st.floats(0.0, 1.0)),
