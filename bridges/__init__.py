@@ -1,0 +1,1 @@
+"""Bus adapters around :class:`ppc_embedded.VehicleController`: CAN, MAVLink, and plants."""

@@ -1,0 +1,1 @@
+"""Simulation of a platoon (numpy): vehicle models, sensors, the batch controller, metrics."""
