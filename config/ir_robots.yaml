@@ -22,3 +22,12 @@ limits:
 guards:
   max_range: 0.65          # the infrared sensors read 5-65 cm
   input_timeout: 0.2
+simulation:
+  duration: 18.0           # the experiment lasted about 18 s
+  leader: {profile: constant, speed: 0.3}   # p_0(t) = 0.3 t
+  initial: {gaps: 0.2, speeds: 0.0}
+  vehicle: {motor_lag: 0.1, max_speed: 0.5} # embedded motor controllers: first-order, |v| <= 0.5
+  sensor:                  # infrared proximity sensors
+    min_range: 0.05
+    max_range: 0.65
+    rate_hz: 50

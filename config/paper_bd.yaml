@@ -22,3 +22,15 @@ gains:
   kv: 1000.0
 limits:
   output: null           # the paper imposes no input limit (it states |u| <= 30 kN as a result)
+simulation:                # Section V-A
+  duration: 120.0
+  seed: 1                  # masses, disturbances: drawn from the ranges below
+  leader: {profile: paper} # the piecewise v_0(t)
+  initial: {gaps: 4.0, speeds: 0.0}
+  vehicle:
+    mass: [500, 1500]                      # kg
+    drag_linear: 50.0                      # f(v) = -50 v - 25 |v| v
+    drag_quadratic: 25.0
+    disturbance_amplitude: [1000, 1500]    # N
+    disturbance_frequency: [6.2832, 12.5664]  # [2 pi, 4 pi] rad/s
+    disturbance_phase: [0.0, 6.2832]

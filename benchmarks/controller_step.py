@@ -1,0 +1,91 @@
+"""Median ns per VehicleController.step (PF/BD x dynamic/kinematic), every guard on.
+
+Reports, measured in the same run: an empty method call and a bare law (the same law
+functions with no guards, no introspection) for reference, and allocations per tick
+(tracemalloc net bytes over 100k ticks). Timing is noisy on shared machines: read the ratios.
+
+    python benchmarks/controller_step.py [--repeat 15] [--number 20000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import timeit
+import tracemalloc
+from pathlib import Path
+
+from ppc_embedded import load_config
+from ppc_embedded.law import funnel_term, performance
+
+CONFIG = Path(__file__).resolve().parents[1] / "config" / "paper_bd.yaml"
+
+
+class Empty:
+    __slots__ = ()
+
+    def step(self, t, front_gap, rear_gap, speed):
+        return 0.0
+
+
+class BareLaw:
+    """PF dynamic law only: what step() costs without guards, limits or introspection."""
+
+    __slots__ = ("floor",)
+
+    def __init__(self) -> None:
+        self.floor = 0.05 / 3.8
+
+    def step(self, t, front_gap, rear_gap, speed):
+        rho = performance(t, 1.0, self.floor, 0.1)
+        v_d = 0.1 * funnel_term((front_gap - 4.0) / rho, rho, 3.8, 3.8)
+        rho_v = performance(t, 0.3, 0.1, 0.1)
+        return -100.0 * funnel_term((speed - v_d) / rho_v, rho_v, 1.0, 1.0)
+
+
+def median_ns(step, repeat: int, number: int) -> float:
+    args = (1.0, 4.1, 4.05, 0.05)
+    step(0.0, 4.1, 4.05, 0.05)
+    times = timeit.repeat(lambda: step(*args), number=number, repeat=repeat)
+    call_overhead = min(timeit.repeat(lambda: None, number=number, repeat=repeat))
+    return statistics.median((t - call_overhead) / number * 1e9 for t in times)
+
+
+def net_bytes_per_tick(controller, ticks: int = 100_000) -> float:
+    for k in range(1000):
+        controller.step(k * 1e-3, 4.0 + 0.1 * math.sin(k * 1e-3), 4.0, 0.1)
+    tracemalloc.start()
+    start, _ = tracemalloc.get_traced_memory()
+    for k in range(1000, 1000 + ticks):
+        controller.step(k * 1e-3, 4.0 + 0.1 * math.sin(k * 1e-3), 4.0, 0.1)
+    end, _ = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return (end - start) / ticks
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=15)
+    parser.add_argument("--number", type=int, default=20000)
+    args = parser.parse_args()
+    base = load_config(CONFIG)
+    empty = median_ns(Empty().step, args.repeat, args.number)
+    bare = median_ns(BareLaw().step, args.repeat, args.number)
+    print(f"empty method call: {empty:7.0f} ns")
+    print(f"bare PF law      : {bare:7.0f} ns  ({bare / empty:.1f}x empty)")
+    print(f"{'step()':17s}  {'median ns':>9s}  {'/empty':>6s}  {'/bare':>6s}  bytes/tick")
+    for architecture in ("pf", "bd"):
+        for mode in ("dynamic", "kinematic"):
+            config = base.replace(architecture=architecture, mode=mode)
+            controller = config.controller(1)  # BD follower 1 has a rear term
+            ns = median_ns(controller.step, args.repeat, args.number)
+            leak = net_bytes_per_tick(config.controller(1))
+            print(
+                f"{architecture.upper()} {mode:13s}  {ns:9.0f}  {ns / empty:6.1f}  "
+                f"{ns / bare:6.2f}  {leak:10.3f}"
+            )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,127 @@
+"""All N controllers of a platoon as numpy arrays: the law of :mod:`ppc_embedded.law` with xp=numpy.
+
+:class:`BatchController` reproduces N :class:`~ppc_embedded.VehicleController` ``step`` calls
+(same law functions, same funnel clamping, output and rate limits; tested to 1e-12) for inputs
+that are always valid, which is what the simulator feeds it when its sensors cannot drop
+samples. With sensors that can, the simulator uses the per-vehicle controllers instead.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ppc_embedded.config import PlatoonConfig
+from ppc_embedded.controller import Status
+from ppc_embedded.law import funnel_term, performance
+
+__all__ = ["BatchController"]
+
+
+class BatchController:
+    """Vectorised controllers 1..N of ``config``; ``step(t, front, rear, speed) -> outputs``."""
+
+    def __init__(self, config: PlatoonConfig) -> None:
+        f = config.funnels
+        n = config.vehicles
+        self.n = n
+        self.config = config
+        self.kinematic = config.mode == "kinematic"
+        self.desired = np.array([x.desired_gap for x in f])
+        self.m_lower = np.array([x.m_lower for x in f])
+        self.m_upper = np.array([x.m_upper for x in f])
+        self.floor = np.array([x.floor for x in f])
+        self.decay = np.array([x.decay for x in f])
+        self.kp = np.array(config.kp)
+        self.kv = np.array(config.kv)
+        inside = 1.0 - config.guards.funnel_clamp
+        self.xi_min = -self.m_lower * inside
+        self.xi_max = self.m_upper * inside
+        self.xi_v_max = inside
+        # BD: vehicle i < N subtracts follower i+1's term (row i of S^T); vehicle N has none.
+        self.bidirectional = config.architecture == "bd" and n > 1
+        self.rear_mask = np.zeros(n)
+        if self.bidirectional:
+            self.rear_mask[:-1] = 1.0
+        vf = config.velocity_funnel
+        self.velocity_funnel = vf
+        self.output_limit = config.output_limit
+        self.rate_limit = config.rate_limit
+        self.reset()
+
+    def reset(self) -> None:
+        self.rho_v0: np.ndarray | None = None
+        self.last_t = -np.inf
+        self.output = np.zeros(self.n)
+        self.flags = np.zeros(self.n, dtype=np.int64)
+        self.e_p = np.zeros(self.n)
+        self.rho_p = np.ones(self.n)
+        self.v_d = np.zeros(self.n)
+        self.e_v = np.zeros(self.n)
+        self.rho_v = np.ones(self.n)
+
+    def position_terms(self, t: float, gaps: np.ndarray):
+        """Per-vehicle ``rho^-1 r eps`` of the gaps, with clamping; returns (term, e, rho, hit)."""
+        rho = performance(t, 1.0, self.floor, self.decay, xp=np)
+        e_p = gaps - self.desired
+        raw = e_p / rho
+        xi = np.clip(raw, self.xi_min, self.xi_max)
+        hit = (raw >= self.xi_max) | (raw <= self.xi_min)
+        return funnel_term(xi, rho, self.m_lower, self.m_upper, xp=np), e_p, rho, hit
+
+    def step(
+        self, t: float, front_gaps: np.ndarray, rear_gaps: np.ndarray | None, speeds: np.ndarray
+    ) -> np.ndarray:
+        """Outputs of all N controllers at time ``t`` (seconds since engagement).
+
+        ``front_gaps[i-1]`` = p_{i-1} - p_i; ``rear_gaps[i-1]`` = p_i - p_{i+1} (ignored for the
+        last vehicle and under PF), so with true gaps ``rear_gaps = gaps[1:]`` padded by one.
+        """
+        term, e_p, rho_p, violated = self.position_terms(t, front_gaps)
+        if self.bidirectional:
+            # vehicle i's rear gap is follower i+1's front gap: evaluate with i+1's funnel
+            rear_term, _, _, rear_hit = self.position_terms(t, _shift_in(rear_gaps))
+            term = term - self.rear_mask * _shift_out(rear_term)
+            violated = violated | ((self.rear_mask > 0) & _shift_out(rear_hit))
+        v_d = self.kp * term
+        self.e_p, self.rho_p, self.v_d = e_p, rho_p, v_d
+        if self.kinematic:
+            output = v_d
+        else:
+            e_v = speeds - v_d
+            if self.rho_v0 is None:
+                vf = self.velocity_funnel
+                self.rho_v0 = vf.a * np.abs(e_v) + vf.b + vf.c
+            vf = self.velocity_funnel
+            rho_v = performance(t, self.rho_v0, vf.c, vf.decay, xp=np)
+            raw = e_v / rho_v
+            xi_v = np.clip(raw, -self.xi_v_max, self.xi_v_max)
+            violated = violated | (np.abs(raw) >= self.xi_v_max)
+            output = -self.kv * funnel_term(xi_v, rho_v, 1.0, 1.0, xp=np)
+            self.e_v, self.rho_v = e_v, rho_v
+        flags = np.where(violated, int(Status.FUNNEL_VIOLATION), 0)
+        limited = np.clip(output, -self.output_limit, self.output_limit)
+        flags = flags | np.where(limited != output, int(Status.SATURATED), 0)
+        if self.rate_limit is not None:
+            max_step = self.rate_limit * (t - self.last_t)
+            rated = np.clip(limited, self.output - max_step, self.output + max_step)
+            flags = flags | np.where(rated != limited, int(Status.RATE_LIMITED), 0)
+            limited = rated
+        self.last_t = t
+        self.output = limited
+        self.flags = flags
+        return limited
+
+
+def _shift_in(rear_gaps: np.ndarray) -> np.ndarray:
+    """Vehicle i's rear gap placed at index i (follower i+1's slot) so i+1's funnel applies."""
+    shifted = np.empty_like(rear_gaps)
+    shifted[1:] = rear_gaps[:-1]
+    shifted[0] = 0.0  # unused: follower 1 is nobody's follower
+    return shifted
+
+
+def _shift_out(values: np.ndarray) -> np.ndarray:
+    """Follower i+1's entry moved back to vehicle i; the last vehicle gets 0."""
+    out = np.zeros_like(values)
+    out[:-1] = values[1:]
+    return out

@@ -1,0 +1,80 @@
+#!/usr/bin/env python3
+"""Set-up and the two everyday commands, with nothing but Python 3.10+ and pip.
+
+    python3 tasks.py demo   # venv + install, then simulate config/paper_pf.yaml (summary, plots)
+    python3 tasks.py test   # venv + install, then the whole test suite (unit + HIL)
+
+Other targets: ``lint`` (ruff), ``bench`` (benchmarks), ``vcan`` (CAN HIL tests on a real
+SocketCAN vcan0 inside a throwaway QEMU VM; needs root for apt). The venv is ``.venv`` (or
+``$PPC_VENV``); it is (re)installed when pyproject.toml is newer than its stamp.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import venv
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+VENV = Path(os.environ.get("PPC_VENV", ROOT / ".venv"))
+BIN = VENV / ("Scripts" if os.name == "nt" else "bin")
+PYTHON = BIN / "python"
+STAMP = VENV / ".ppc-installed"
+
+
+def ensure_venv() -> None:
+    pyproject = ROOT / "pyproject.toml"
+    if STAMP.exists() and STAMP.stat().st_mtime >= pyproject.stat().st_mtime:
+        return
+    if not PYTHON.exists():
+        print(f"creating {VENV}", flush=True)
+        venv.create(VENV, with_pip=True)
+    run(PYTHON, "-m", "pip", "install", "--quiet", "--upgrade", "pip")
+    run(PYTHON, "-m", "pip", "install", "--quiet", "-e", f"{ROOT}[all,dev]")
+    STAMP.touch()
+
+
+def run(*command: object) -> None:
+    result = subprocess.run([str(c) for c in command], cwd=ROOT)
+    if result.returncode:
+        sys.exit(result.returncode)
+
+
+def main(argv: list[str]) -> None:
+    target, rest = (argv[0], argv[1:]) if argv else ("test", [])
+    ensure_venv()
+    if target == "demo":
+        run(BIN / "ppc", "simulate", "config/paper_pf.yaml", "--out", "out/demo", *rest)
+    elif target == "test":
+        run(PYTHON, "-m", "pytest", *rest)
+    elif target == "lint":
+        run(BIN / "ruff", "check", ".")
+        run(BIN / "ruff", "format", "--check", ".")
+    elif target == "bench":
+        for script in sorted((ROOT / "benchmarks").glob("*.py")):
+            run(PYTHON, script, *rest)
+    elif target == "vcan":
+        run(
+            "bash",
+            "hil_tests/vcan_vm/run.sh",
+            "--",
+            PYTHON,
+            "-m",
+            "pytest",
+            "hil_tests/can",
+            "-m",
+            "vcan",
+            "--can-interface",
+            "socketcan",
+            "--can-channel",
+            "vcan0",
+            *rest,
+        )
+    else:
+        sys.exit(f"unknown target {target!r}: use demo, test, lint, bench or vcan")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
