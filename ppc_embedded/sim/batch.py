@@ -16,6 +16,10 @@ from ppc_embedded.law import funnel_term, performance
 
 __all__ = ["BatchController"]
 
+FUNNEL = int(Status.FUNNEL_VIOLATION)
+SATURATED = int(Status.SATURATED)
+RATE_LIMITED = int(Status.RATE_LIMITED)
+
 
 class BatchController:
     """Vectorised controllers 1..N of ``config``; ``step(t, front, rear, speed) -> outputs``."""
@@ -39,9 +43,6 @@ class BatchController:
         self.xi_v_max = inside
         # BD: vehicle i < N subtracts follower i+1's term (row i of S^T); vehicle N has none.
         self.bidirectional = config.architecture == "bd" and n > 1
-        self.rear_mask = np.zeros(n)
-        if self.bidirectional:
-            self.rear_mask[:-1] = 1.0
         vf = config.velocity_funnel
         self.velocity_funnel = vf
         self.output_limit = config.output_limit
@@ -64,7 +65,7 @@ class BatchController:
         rho = performance(t, 1.0, self.floor, self.decay, xp=np)
         e_p = gaps - self.desired
         raw = e_p / rho
-        xi = np.clip(raw, self.xi_min, self.xi_max)
+        xi = np.minimum(np.maximum(raw, self.xi_min), self.xi_max)
         hit = (raw >= self.xi_max) | (raw <= self.xi_min)
         return funnel_term(xi, rho, self.m_lower, self.m_upper, xp=np), e_p, rho, hit
 
@@ -74,42 +75,47 @@ class BatchController:
         """Outputs of all N controllers at time ``t`` (seconds since engagement).
 
         ``front_gaps[i-1]`` = p_{i-1} - p_i; ``rear_gaps[i-1]`` = p_i - p_{i+1} (ignored for the
-        last vehicle and under PF), so with true gaps ``rear_gaps = gaps[1:]`` padded by one.
+        last vehicle and under PF). ``rear_gaps=None`` means each rear gap equals the follower's
+        front gap (one ideal sensor per gap), so follower i+1's front term is reused.
         """
         term, e_p, rho_p, violated = self.position_terms(t, front_gaps)
         if self.bidirectional:
-            # vehicle i's rear gap is follower i+1's front gap: evaluate with i+1's funnel
-            rear_term, _, _, rear_hit = self.position_terms(t, _shift_in(rear_gaps))
-            term = term - self.rear_mask * _shift_out(rear_term)
-            violated = violated | ((self.rear_mask > 0) & _shift_out(rear_hit))
+            # row i of S^T: minus follower i+1's term, evaluated with i+1's funnel
+            if rear_gaps is None:
+                rear_term, rear_hit = term, violated
+            else:
+                rear_term, _, _, rear_hit = self.position_terms(t, _shift_in(rear_gaps))
+            term = term - _shift_out(rear_term)
+            violated = violated | _shift_out(rear_hit)
         v_d = self.kp * term
         self.e_p, self.rho_p, self.v_d = e_p, rho_p, v_d
         if self.kinematic:
             output = v_d
         else:
+            vf = self.velocity_funnel
             e_v = speeds - v_d
             if self.rho_v0 is None:
-                vf = self.velocity_funnel
                 self.rho_v0 = vf.a * np.abs(e_v) + vf.b + vf.c
-            vf = self.velocity_funnel
             rho_v = performance(t, self.rho_v0, vf.c, vf.decay, xp=np)
             raw = e_v / rho_v
-            xi_v = np.clip(raw, -self.xi_v_max, self.xi_v_max)
-            violated = violated | (np.abs(raw) >= self.xi_v_max)
+            xi_v = np.minimum(np.maximum(raw, -self.xi_v_max), self.xi_v_max)
+            violated = violated | (raw >= self.xi_v_max) | (raw <= -self.xi_v_max)
             output = -self.kv * funnel_term(xi_v, rho_v, 1.0, 1.0, xp=np)
             self.e_v, self.rho_v = e_v, rho_v
-        flags = np.where(violated, int(Status.FUNNEL_VIOLATION), 0)
-        limited = np.clip(output, -self.output_limit, self.output_limit)
-        flags = flags | np.where(limited != output, int(Status.SATURATED), 0)
+        flags = violated * FUNNEL
+        if self.output_limit < np.inf:
+            limited = np.minimum(np.maximum(output, -self.output_limit), self.output_limit)
+            flags |= (limited != output) * SATURATED
+            output = limited
         if self.rate_limit is not None:
             max_step = self.rate_limit * (t - self.last_t)
-            rated = np.clip(limited, self.output - max_step, self.output + max_step)
-            flags = flags | np.where(rated != limited, int(Status.RATE_LIMITED), 0)
-            limited = rated
+            rated = np.minimum(np.maximum(output, self.output - max_step), self.output + max_step)
+            flags |= (rated != output) * RATE_LIMITED
+            output = rated
         self.last_t = t
-        self.output = limited
+        self.output = output
         self.flags = flags
-        return limited
+        return output
 
 
 def _shift_in(rear_gaps: np.ndarray) -> np.ndarray:
@@ -121,7 +127,7 @@ def _shift_in(rear_gaps: np.ndarray) -> np.ndarray:
 
 
 def _shift_out(values: np.ndarray) -> np.ndarray:
-    """Follower i+1's entry moved back to vehicle i; the last vehicle gets 0."""
+    """Follower i+1's entry moved back to vehicle i; the last vehicle (no follower) gets 0."""
     out = np.zeros_like(values)
     out[:-1] = values[1:]
     return out

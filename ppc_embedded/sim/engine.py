@@ -89,7 +89,7 @@ class SimulationResult:
 
 
 class _Tracker:
-    """Running extremes and integrals at every tick (recording keeps only a decimated trace)."""
+    """Extremes and integrals over every tick, fed in chunks of ticks (vectorised per chunk)."""
 
     def __init__(self, config: PlatoonConfig, t_s: float) -> None:
         f = config.funnels
@@ -112,30 +112,34 @@ class _Tracker:
         self.e_ss = 0.0
         self.n = n
 
-    def update(self, t: float, dt: float, p, v, output, flags) -> None:
-        gaps = p[:-1] - p[1:]
-        rho = performance(t, 1.0, self.floor, self.decay, xp=np)
+    def update(self, t, dt: float, p, v, output, flags) -> None:
+        """Fold in ticks at times ``t`` (K,) with states p, v (K, N+1), output, flags (K, N)."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        p, v = np.atleast_2d(p), np.atleast_2d(v)
+        output, flags = np.atleast_2d(output), np.atleast_2d(flags)
+        gaps = p[:, :-1] - p[:, 1:]
+        rho = performance(t[:, None], 1.0, self.floor, self.decay, xp=np)
         margin = funnel_margin((gaps - self.desired) / rho, self.m_lower, self.m_upper, xp=np)
-        np.minimum(self.margin, margin, out=self.margin)
+        np.minimum(self.margin, margin.min(axis=0), out=self.margin)
         violated = (margin <= 0.0) | ((flags & FUNNEL) != 0)
-        if violated.any():
-            new = violated & np.isnan(self.first_violation)
-            self.first_violation[new] = t
-        np.minimum(self.min_gap, gaps, out=self.min_gap)
-        np.maximum(self.max_gap, gaps, out=self.max_gap)
+        first = violated.argmax(axis=0)
+        new = violated.any(axis=0) & np.isnan(self.first_violation)
+        self.first_violation[new] = t[first[new]]
+        np.minimum(self.min_gap, gaps.min(axis=0), out=self.min_gap)
+        np.maximum(self.max_gap, gaps.max(axis=0), out=self.max_gap)
         magnitude = np.abs(output)
-        bigger = magnitude > self.max_out
-        if bigger.any():
-            self.max_out[bigger] = magnitude[bigger]
-            self.max_out_t[bigger] = t
-        self.flags |= flags
-        e = p[0] - p[1:] - self.offsets  # e_{p0,i}
-        de = v[0] - v[1:]
-        energy = float(e @ e + de @ de) * dt / self.n
-        if t < self.t_s:
-            self.e_ts += energy
-        else:
-            self.e_ss += energy
+        at = magnitude.argmax(axis=0)
+        peak = magnitude[at, np.arange(self.n)]
+        bigger = peak > self.max_out
+        self.max_out[bigger] = peak[bigger]
+        self.max_out_t[bigger] = t[at[bigger]]
+        self.flags |= np.bitwise_or.reduce(flags, axis=0)
+        e = p[:, :1] - p[:, 1:] - self.offsets  # e_{p0,i}
+        de = v[:, :1] - v[:, 1:]
+        energy = ((e * e).sum(axis=1) + (de * de).sum(axis=1)) * (dt / self.n)
+        transient = t < self.t_s
+        self.e_ts += float(energy[transient].sum())
+        self.e_ss += float(energy[~transient].sum())
 
     def metrics(self) -> Metrics:
         return Metrics(
@@ -161,6 +165,8 @@ class _VehicleBackend:
         self.flags = np.zeros(config.vehicles, dtype=np.int64)
 
     def step(self, t, front, rear, speeds) -> np.ndarray:
+        if rear is None:  # one ideal sensor per gap: the rear gap is the follower's front gap
+            rear = np.append(front[1:], np.nan)
         out = np.empty(len(self.controllers))
         for k, c in enumerate(self.controllers):
             out[k] = c.step(t, float(front[k]), float(rear[k]), float(speeds[k]))
@@ -176,15 +182,30 @@ def simulate(
     record_hz: float = 200.0,
     t_s: float = 10.0,
     progress: Callable[[float], None] | None = None,
+    controllers: Callable[[PlatoonConfig, Plant], object] | None = None,
 ) -> SimulationResult:
     """Run the closed loop of ``config`` in the world of its ``simulation`` section.
 
     ``backend``: ``batch`` (vectorised), ``vehicles`` (N VehicleController objects) or
     ``auto`` (batch unless the sensors can produce invalid samples, which only the per-vehicle
     guards handle). ``t_s`` splits E_ts from E_ss. ``progress(fraction)`` is called now and then.
+    ``controllers(config, plant)`` replaces the PPC controllers (e.g. a baseline law) in the
+    sampled mode: an object with ``step(t, front, rear, speeds) -> outputs`` and ``flags``.
     """
     spec = spec or simulation_spec(config)
     plant, sensor = build_plant(config, spec)
+    if controllers is not None:
+        return _simulate_sampled(
+            config,
+            spec,
+            plant,
+            sensor,
+            controllers(config, plant),
+            "custom",
+            record_hz,
+            t_s,
+            progress,
+        )
     if spec.integrator == "accurate":
         return _simulate_accurate(config, spec, plant, record_hz, t_s, progress)
     if backend == "auto":
@@ -196,10 +217,8 @@ def simulate(
         backend = "vehicles" if can_drop else "batch"
     if backend not in ("batch", "vehicles"):
         raise ValueError(f"backend must be auto, batch or vehicles, got {backend!r}")
-    controllers = BatchController(config) if backend == "batch" else _VehicleBackend(config)
-    return _simulate_sampled(
-        config, spec, plant, sensor, controllers, backend, record_hz, t_s, progress
-    )
+    ppc = BatchController(config) if backend == "batch" else _VehicleBackend(config)
+    return _simulate_sampled(config, spec, plant, sensor, ppc, backend, record_hz, t_s, progress)
 
 
 def _simulate_sampled(
@@ -217,36 +236,43 @@ def _simulate_sampled(
     dt = 1.0 / config.rate_hz
     ticks = round(spec.duration * config.rate_hz)
     every = max(1, round(config.rate_hz / record_hz))
-    records = ticks // every + 1
-    rec_t = np.empty(records)
-    rec_p = np.empty((records, n + 1))
-    rec_v = np.empty((records, n + 1))
-    rec_u = np.empty((records, n))
-    rec_f = np.zeros((records, n), dtype=np.int64)
+    chunk = 1024
+    buf_t = np.empty(chunk)
+    buf_p = np.empty((chunk, n + 1))
+    buf_v = np.empty((chunk, n + 1))
+    buf_u = np.empty((chunk, n))
+    buf_f = np.zeros((chunk, n), dtype=np.int64)
+    recorded: list[tuple[np.ndarray, ...]] = []
     tracker = _Tracker(config, t_s)
     ideal = sensor.ideal
-    rear = np.zeros(n)
-    flags_since = np.zeros(n, dtype=np.int64)
-    r = 0
+    # the rear sensors are separate devices: independent noise and dropouts
+    rear_sensor = RangeSensor(spec.sensor, np.random.default_rng([spec.seed, 1]))
+    bidirectional = config.architecture == "bd"
+    rear = None
     report_every = max(1, ticks // 100)
+    pending = np.zeros(n, dtype=np.int64)
+    j = 0
     for k in range(ticks + 1):
         t = k * dt
-        gaps = plant.p[:-1] - plant.p[1:]
+        p, v = plant.p, plant.v
+        gaps = p[:-1] - p[1:]
         measured = gaps if ideal else sensor.measure(t, gaps)
-        rear[:-1] = measured[1:]
-        speeds = plant.v[1:]
-        output = controllers.step(t, measured, rear, speeds)
-        flags = controllers.flags
-        flags_since |= flags
-        tracker.update(t, dt, plant.p, plant.v, output, flags)
-        if k % every == 0:
-            rec_t[r] = t
-            rec_p[r] = plant.p
-            rec_v[r] = plant.v
-            rec_u[r] = output
-            rec_f[r] = flags_since
-            flags_since[:] = 0
-            r += 1
+        if bidirectional and not ideal:
+            rear = np.append(rear_sensor.measure(t, gaps[1:]), np.nan)
+        output = controllers.step(t, measured, rear, v[1:])
+        buf_t[j] = t
+        buf_p[j] = p
+        buf_v[j] = v
+        buf_u[j] = output
+        buf_f[j] = controllers.flags
+        j += 1
+        if j == chunk or k == ticks:
+            tracker.update(buf_t[:j], dt, buf_p[:j], buf_v[:j], buf_u[:j], buf_f[:j])
+            samples, pending = _decimate(
+                k - j + 1, every, pending, buf_t[:j], buf_p[:j], buf_v[:j], buf_u[:j], buf_f[:j]
+            )
+            recorded.append(samples)
+            j = 0
         if k == ticks:
             break
         plant.advance(dt, output, spec.substeps)
@@ -254,18 +280,38 @@ def _simulate_sampled(
             progress(k / ticks)
     if progress is not None:
         progress(1.0)
+    rec_t, rec_p, rec_v, rec_u, rec_f = (np.concatenate(a) for a in zip(*recorded, strict=True))
     return SimulationResult(
         config=config,
         spec=spec,
-        t=rec_t[:r],
-        positions=rec_p[:r],
-        speeds=rec_v[:r],
-        outputs=rec_u[:r],
-        flags=rec_f[:r],
+        t=rec_t,
+        positions=rec_p,
+        speeds=rec_v,
+        outputs=rec_u,
+        flags=rec_f,
         metrics=tracker.metrics(),
         integrator="sampled",
         backend=backend,
     )
+
+
+def _decimate(first_tick: int, every: int, pending: np.ndarray, t, p, v, u, f):
+    """Every ``every``-th tick of a chunk starting at global tick ``first_tick``.
+
+    A sample's flags are the OR of every tick since the previous sample, so a one-tick flag is
+    never lost to decimation; ``pending`` carries the ticks after a chunk's last sample.
+    """
+    ticks = np.arange(first_tick, first_tick + len(t))
+    keep = ticks % every == 0
+    kept = int(keep.sum())
+    slot = np.cumsum(keep) - keep  # the sample at or after each tick
+    flags = np.zeros((kept + 1, f.shape[1]), dtype=np.int64)
+    np.bitwise_or.at(flags, slot, f)
+    if kept:
+        flags[0] |= pending
+        pending[:] = 0
+    pending |= flags[kept]
+    return (t[keep], p[keep], v[keep], u[keep], flags[:kept]), pending
 
 
 def _simulate_accurate(config, spec, plant, record_hz, t_s, progress) -> SimulationResult:
@@ -306,7 +352,7 @@ def _simulate_accurate(config, spec, plant, record_hz, t_s, progress) -> Simulat
     for j, t in enumerate(solution.t):
         outputs[j] = _output_at(law, t, solution.y[:, j], n, rear)
         flags[j] = law.flags
-        tracker.update(t, dt, positions[j], speeds[j], outputs[j], flags[j])
+    tracker.update(solution.t, dt, positions, speeds, outputs, flags)
     if progress is not None:
         progress(1.0)
     return SimulationResult(

@@ -108,6 +108,7 @@ class DynamicVehicles:
         self.amplitude = np.asarray(amplitude, dtype=float)
         self.frequency = np.asarray(frequency, dtype=float)
         self.phase = np.asarray(phase, dtype=float)
+        self._cache: list = [None, None, None, None]
 
     @classmethod
     def draw(cls, n: int, spec, rng: np.random.Generator) -> DynamicVehicles:
@@ -126,10 +127,18 @@ class DynamicVehicles:
         return -(self.drag_linear + self.drag_quadratic * np.abs(v)) * v
 
     def disturbance(self, t: float) -> np.ndarray:
-        return self.amplitude * np.sin(self.frequency * t + self.phase)
+        """w(t) = A sin(omega t + phi); the last two times are cached (RK4 revisits them)."""
+        cache = self._cache
+        if t == cache[0]:
+            return cache[1]
+        if t == cache[2]:
+            return cache[3]
+        w = self.amplitude * np.sin(self.frequency * t + self.phase)
+        cache[:] = [t, w, cache[0], cache[1]]
+        return w
 
     def acceleration(self, t: float, v: np.ndarray, command: np.ndarray) -> np.ndarray:
-        """v' for a force command [N]."""
+        """v' for a force command [N], eq. (nonlinear_dynamics)."""
         return (self.drag(v) + command + self.disturbance(t)) / self.mass
 
 
@@ -212,34 +221,28 @@ class Plant:
         """p_{i-1} - p_i for i = 1..N."""
         return self.p[:-1] - self.p[1:]
 
-    def _derivative(self, t: float, v: np.ndarray, command: np.ndarray):
-        dv = np.empty_like(v)
-        dv[0] = 0.0  # the leader's speed is prescribed, not integrated
-        dv[1:] = self.followers.acceleration(t, v[1:], command)
-        return dv
-
     def advance(self, dt: float, command: np.ndarray, substeps: int = 1) -> None:
         """Integrate over ``dt`` with the followers' command held (zero-order hold)."""
         h = dt / substeps
-        leader = self.leader
+        speed = self.leader.speed
+        accel = self.followers.acceleration
+        p, v = self.p, self.v
         for _ in range(substeps):
-            t, p, v = self.t, self.p, self.v
-            v[0] = leader.speed(t)
-            v_mid = leader.speed(t + 0.5 * h)
-            k1v = self._derivative(t, v, command)
-            v2 = v + 0.5 * h * k1v
-            v2[0] = v_mid
-            k2v = self._derivative(t + 0.5 * h, v2, command)
-            v3 = v + 0.5 * h * k2v
-            v3[0] = v_mid
-            k3v = self._derivative(t + 0.5 * h, v3, command)
-            v4 = v + h * k3v
-            v4[0] = leader.speed(t + h)
-            k4v = self._derivative(t + h, v4, command)
-            self.p = p + (h / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4)
-            self.v = v + (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+            t = self.t
+            v0, v0_mid, v0_end = speed(t), speed(t + 0.5 * h), speed(t + h)
+            follower = v[1:]
+            k1 = accel(t, follower, command)
+            v2 = follower + (0.5 * h) * k1
+            k2 = accel(t + 0.5 * h, v2, command)
+            v3 = follower + (0.5 * h) * k2
+            k3 = accel(t + 0.5 * h, v3, command)
+            v4 = follower + h * k3
+            k4 = accel(t + h, v4, command)
+            p[0] += (h / 6.0) * (v0 + 4.0 * v0_mid + v0_end)
+            p[1:] += (h / 6.0) * (follower + 2.0 * (v2 + v3) + v4)
+            v[1:] = follower + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+            v[0] = v0_end
             self.t = t + h
-            self.v[0] = v4[0]
 
 
 def build_plant(

@@ -1,0 +1,306 @@
+"""``ppc check CONFIG``: can this config go on a vehicle at its tick rate?
+
+Two pieces of evidence, and a verdict with its reasons:
+
+1. **An estimate of the tick rate the loops need.** Each stage of the law is a first-order loop
+   around its operating point: the position stage must produce the leader's top speed (PF; under
+   BD the first follower carries ``N`` times that, since ``v_d = kp S^T g`` means
+   ``g = S^-T v / kp``), the velocity stage must produce the force for the top speed, the top
+   acceleration and the largest disturbance of the heaviest vehicle (from the ``simulation``
+   section's ranges). The local gain there is ``g = kp d(funnel_term)/de`` (times 4 for BD, the
+   largest eigenvalue of ``S S^T``) and ``kv d(funnel_term)/de / m_min``; a sampled first-order
+   loop ``e_{k+1} = (1 - g T) e_k`` is stable for ``g T < 2`` and does not overshoot for
+   ``g T <= 1``, so the estimate is ``rate >= g``. In kinematic mode the position loop must also
+   be slower than the vehicle's speed response (``g * motor_lag <= 0.5``).
+2. **Simulation at the configured rate** over ``--seeds`` vehicle draws with the configured sensor
+   model: funnels held with at least ``--margin`` of their width to spare, the peak ``abs(u)``
+   or ``abs(v)`` against ``limits.output``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ppc_embedded.config import PlatoonConfig, load_config
+from ppc_embedded.law import funnel_term
+from ppc_embedded.sim.models import make_leader
+from ppc_embedded.sim.scenario import SimulationSpec, simulation_spec
+
+__all__ = ["CheckReport", "LoopEstimate", "add_arguments", "check_config", "estimate_loops", "run"]
+
+CLEAN_LOOP = 1.0  # g T at or below which a sampled first-order loop does not overshoot
+
+
+@dataclass(frozen=True)
+class LoopEstimate:
+    stage: str
+    gain: float  # 1/s, local loop gain at the operating point
+    operating_fraction: float  # |xi| at the operating point as a fraction of the funnel edge
+    required_rate: float  # Hz
+    note: str = ""
+
+
+@dataclass
+class CheckReport:
+    config: str
+    rate_hz: float
+    loops: list[LoopEstimate]
+    required_rate: float
+    simulated: list[dict] = field(default_factory=list)
+    reasons: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.reasons
+
+    def as_dict(self) -> dict:
+        return {
+            "config": self.config,
+            "ok": self.ok,
+            "rate_hz": self.rate_hz,
+            "required_rate_hz": self.required_rate,
+            "loops": [dataclasses.asdict(loop) for loop in self.loops],
+            "simulated": self.simulated,
+            "reasons": self.reasons,
+        }
+
+    def format(self) -> str:
+        lines = [f"{self.config} at {self.rate_hz:g} Hz"]
+        for loop in self.loops:
+            lines.append(
+                f"  {loop.stage:9s} loop gain {loop.gain:10.4g} 1/s at "
+                f"{100 * loop.operating_fraction:5.1f}% of its funnel -> needs >= "
+                f"{loop.required_rate:8.4g} Hz {loop.note}"
+            )
+        for run in self.simulated:
+            lines.append(
+                f"  seed {run['seed']}: funnels {'held' if run['held'] else 'LOST'}, closest "
+                f"{100 * run['margin']:.1f}% of the width from an edge"
+                + (
+                    ""
+                    if run["first_violation"] is None
+                    else f", first lost at {run['first_violation']:.3f} s"
+                )
+                + f", peak |output| {run['peak']:.4g}"
+            )
+        lines.append("verdict: " + ("OK" if self.ok else "NO"))
+        lines += [f"  - {reason}" for reason in self.reasons]
+        return "\n".join(lines)
+
+
+def operating_point(
+    target: float, rho: float, m_lower: float, m_upper: float, edge: float
+) -> float:
+    """xi in [0, edge) with funnel_term(xi) = target (funnel_term rises monotonically), or nan."""
+    if funnel_term(edge, rho, m_lower, m_upper) < target:
+        return math.nan
+    low, high = 0.0, edge
+    for _ in range(200):
+        mid = 0.5 * (low + high)
+        if funnel_term(mid, rho, m_lower, m_upper) < target:
+            low = mid
+        else:
+            high = mid
+    return 0.5 * (low + high)
+
+
+def funnel_slope(xi: float, rho: float, m_lower: float, m_upper: float) -> float:
+    """d funnel_term / d e = (1/rho) d funnel_term / d xi (central difference)."""
+    h = 1e-7 * max(m_lower, m_upper)
+    return (
+        (funnel_term(xi + h, rho, m_lower, m_upper) - funnel_term(xi - h, rho, m_lower, m_upper))
+        / (2 * h)
+        / rho
+    )
+
+
+def leader_envelope(spec: SimulationSpec) -> tuple[float, float]:
+    leader = make_leader(spec.leader)
+    t = np.linspace(0.0, spec.duration, 4001)
+    v = np.array([leader.speed(x) for x in t])
+    return float(np.abs(v).max()), float(np.abs(np.diff(v) / np.diff(t)).max())
+
+
+def estimate_loops(
+    config: PlatoonConfig, spec: SimulationSpec | None = None
+) -> tuple[list[LoopEstimate], list[str]]:
+    """The local loop gains at the steady operating point, the rates they need, and design
+    problems that no tick rate fixes."""
+    spec = spec or simulation_spec(config)
+    v_top, a_top = leader_envelope(spec)
+    inside = 1.0 - config.guards.funnel_clamp
+    coupling = 4.0 if config.architecture == "bd" else 1.0
+    carried = config.vehicles if config.architecture == "bd" else 1
+    loops = []
+    problems = []
+    position = None
+    for i, funnel in enumerate(config.funnels):
+        kp = config.kp[i]
+        edge = inside * funnel.m_upper
+        xi = operating_point(
+            carried * v_top / kp, funnel.floor, funnel.m_lower, funnel.m_upper, edge
+        )
+        if math.isnan(xi):
+            position = LoopEstimate(
+                "position",
+                math.inf,
+                1.0,
+                math.inf,
+                f"(vehicle {i + 1} cannot reach {v_top:.3g} m/s inside its "
+                "funnel: kp or rho_inf too small)",
+            )
+            break
+        gain = coupling * kp * funnel_slope(xi, funnel.floor, funnel.m_lower, funnel.m_upper)
+        if position is None or gain > position.gain:
+            position = LoopEstimate("position", gain, xi / funnel.m_upper, gain / CLEAN_LOOP)
+    loops.append(position)
+    position_gain = position.gain
+    if config.mode == "kinematic":
+        lag = spec.vehicle.motor_lag
+        if position_gain * lag > 0.5:
+            problems.append(
+                f"the position loop ({position_gain:.3g} 1/s) is too fast for the vehicles' "
+                f"speed response (motor_lag {lag:g} s): keep gain * motor_lag <= 0.5"
+            )
+        return loops, problems
+    vehicle = spec.vehicle
+    v_force = (
+        vehicle.mass[1] * a_top
+        + vehicle.drag_linear * v_top
+        + vehicle.drag_quadratic * v_top**2
+        + vehicle.disturbance_amplitude[1]
+    )
+    vf = config.velocity_funnel
+    kv = min(config.kv)
+    xi = operating_point(v_force / kv, vf.c, 1.0, 1.0, inside)
+    if math.isnan(xi):
+        loops.append(
+            LoopEstimate(
+                "velocity",
+                math.inf,
+                1.0,
+                math.inf,
+                f"(kv too small to produce {v_force:.4g} N inside the velocity funnel)",
+            )
+        )
+        return loops, problems
+    gain = max(config.kv) * funnel_slope(xi, vf.c, 1.0, 1.0) / vehicle.mass[0]
+    loops.append(
+        LoopEstimate(
+            "velocity",
+            gain,
+            xi,
+            gain / CLEAN_LOOP,
+            f"(force {v_force:.4g} N for the heaviest vehicle)",
+        )
+    )
+    return loops, problems
+
+
+def simulate_seed(job: tuple) -> dict:
+    from ppc_embedded.sim.engine import simulate
+
+    config, spec, seed = job
+    m = simulate(config, dataclasses.replace(spec, seed=seed), record_hz=10.0).metrics
+    first = np.nanmin(m.first_violation) if not m.funnel_held.all() else None
+    return {
+        "seed": seed,
+        "held": bool(m.funnel_held.all()),
+        "margin": float(m.position_margin.min()),
+        "first_violation": None if first is None else float(first),
+        "peak": float(m.max_abs_output.max()),
+        "min_gap": float(m.min_gap.min()),
+        "max_gap": float(m.max_gap.max()),
+    }
+
+
+def check_config(
+    config: PlatoonConfig,
+    *,
+    seeds: int = 3,
+    margin: float = 0.05,
+    duration: float | None = None,
+    simulate: bool = True,
+    jobs: int = 1,
+) -> CheckReport:
+    """Estimate and (optionally) simulate ``config`` at its ``rate_hz``; see the module doc."""
+    spec = simulation_spec(config)
+    if duration is not None:
+        spec = dataclasses.replace(spec, duration=duration)
+    loops, problems = estimate_loops(config, spec)
+    required = max(loop.required_rate for loop in loops)
+    report = CheckReport(config.source, config.rate_hz, loops, required, reasons=problems)
+    for loop in loops:
+        if loop.required_rate > config.rate_hz:
+            report.reasons.append(
+                f"{loop.stage} loop: needs about {loop.required_rate:.4g} Hz, configured "
+                f"{config.rate_hz:g} Hz {loop.note}".rstrip()
+            )
+    if simulate:
+        jobs_list = [(config, spec, spec.seed + k) for k in range(seeds)]
+        if jobs > 1:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                report.simulated = list(pool.map(simulate_seed, jobs_list))
+        else:
+            report.simulated = [simulate_seed(job) for job in jobs_list]
+        for run in report.simulated:
+            if not run["held"]:
+                report.reasons.append(
+                    f"seed {run['seed']}: funnel lost at t = {run['first_violation']:.3f} s "
+                    f"in simulation at {config.rate_hz:g} Hz"
+                )
+            elif run["margin"] < margin:
+                report.reasons.append(
+                    f"seed {run['seed']}: funnel margin {100 * run['margin']:.1f}% < required "
+                    f"{100 * margin:.0f}% under the configured sensor noise"
+                )
+            if run["min_gap"] <= config.collision_gap or run["max_gap"] >= config.connectivity_gap:
+                report.reasons.append(f"seed {run['seed']}: gap limits violated")
+        peak = max((run["peak"] for run in report.simulated), default=0.0)
+        if math.isfinite(config.output_limit) and peak >= config.output_limit * (1 - 1e-9):
+            report.reasons.append(
+                f"output saturates at limits.output = {config.output_limit:g} {config.unit} "
+                "(the prescribed performance is then not guaranteed)"
+            )
+        elif not math.isfinite(config.output_limit):
+            report.reasons.append(
+                f"no actuator limit configured (limits.output); the peak asked for is "
+                f"{peak:.4g} {config.unit}"
+            )
+    return report
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("config")
+    parser.add_argument("--rate", type=float, help="check at this tick rate instead [Hz]")
+    parser.add_argument("--seeds", type=int, default=3, help="vehicle draws to simulate")
+    parser.add_argument(
+        "--margin", type=float, default=0.05, help="required funnel margin (fraction of the width)"
+    )
+    parser.add_argument("--duration", type=float, help="simulated time [s] (default: config)")
+    parser.add_argument("--no-sim", action="store_true", help="estimate only")
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--json", action="store_true")
+
+
+def run(args: argparse.Namespace) -> int:
+    config = load_config(args.config)
+    if args.rate:
+        config = config.replace(rate_hz=args.rate)
+    report = check_config(
+        config,
+        seeds=args.seeds,
+        margin=args.margin,
+        duration=args.duration,
+        simulate=not args.no_sim,
+        jobs=args.jobs,
+    )
+    print(json.dumps(report.as_dict(), indent=2) if args.json else report.format())
+    return 0 if report.ok else 1

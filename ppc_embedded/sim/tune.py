@@ -1,0 +1,297 @@
+"""``ppc tune CONFIG --rate HZ``: gains and funnels that keep the prescribed performance at HZ.
+
+The documented search:
+
+1. **Design rules** (the loop-gain model of :mod:`ppc_embedded.sim.check`). For a candidate
+   steady-state bound ``rho_inf``: ``kp`` puts the steady operating point (the leader's top speed,
+   times N for BD's first follower) at ``OPERATING`` = 50% of the funnel; in dynamic mode ``c``
+   (the velocity funnel's floor) and ``kv`` put the force for top speed, top acceleration and the
+   largest disturbance of the heaviest vehicle at 50% of the velocity funnel, with ``c`` the
+   smallest value whose loop gain stays within ``VELOCITY_SHARE`` of the tick rate. The position
+   loop must stay within ``POSITION_SHARE`` of the rate and below half of the velocity loop
+   (kinematic: ``gain * motor_lag <= 0.5``). The smallest ``rho_inf`` meeting these rules is
+   found by bisection.
+2. **Evidence by simulation** at the tick rate over ``--seeds`` vehicle draws, with the sensor
+   noise: funnels held with ``--margin`` to spare, outputs within ``--u-max``/``--v-max``, gaps
+   within limits. Failing candidates get a wider ``rho_inf`` (x 1.5) until one passes, then
+   bisection tightens it again (``--refine`` steps). Seeds run in parallel over the cores.
+3. The result is written as YAML with the evidence (margins, peaks, the rule values) as
+   comments, or the tool says which constraint made the spec infeasible.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import yaml
+
+from ppc_embedded.config import PlatoonConfig, load_config, parse_config
+from ppc_embedded.law import funnel_term
+from ppc_embedded.sim.check import funnel_slope, leader_envelope, simulate_seed
+from ppc_embedded.sim.scenario import simulation_spec
+
+__all__ = ["Candidate", "add_arguments", "design", "run", "tune"]
+
+OPERATING = 0.5  # steady operating point as a fraction of the funnel edge
+POSITION_SHARE = 0.5  # position loop gain <= this * rate
+VELOCITY_SHARE = 0.5  # velocity loop gain <= this * rate
+
+
+@dataclasses.dataclass
+class Candidate:
+    rho_inf: float
+    kp: float
+    kv: float | None = None
+    c: float | None = None
+    position_gain: float = math.nan
+    velocity_gain: float = math.nan
+    problem: str = ""  # a hard constraint fails: no gains at all
+    warning: str = ""  # a design rule fails: the simulation decides
+
+    @property
+    def feasible(self) -> bool:
+        return not self.problem
+
+
+def _with(config: PlatoonConfig, candidate: Candidate, rate: float, limit: float | None):
+    config = config.replace(rate_hz=rate)
+    config = config.replace("funnel", rho_inf=candidate.rho_inf)
+    config = config.replace("gains", kp=candidate.kp, kv=candidate.kv or config.kv[0])
+    if candidate.c is not None:
+        config = config.replace("velocity_funnel", c=candidate.c)
+    if limit is not None:
+        config = config.replace("limits", output=limit)
+    raw = dict(config.raw)
+    raw.pop("vehicles", None)  # per-vehicle gain overrides would defeat the tuning
+    return parse_config(raw, config.source)
+
+
+def design(config: PlatoonConfig, rate: float, rho_inf: float, u_max: float | None) -> Candidate:
+    """Apply the design rules for one ``rho_inf`` (same funnel shape for every vehicle)."""
+    spec = simulation_spec(config)
+    v_top, a_top = leader_envelope(spec)
+    funnel = config.funnels[0]
+    m_lower, m_upper = funnel.m_lower, funnel.m_upper
+    if not 0 < rho_inf < max(m_lower, m_upper):
+        return Candidate(rho_inf, math.nan, problem="rho_inf outside (0, max M)")
+    floor = rho_inf / max(m_lower, m_upper)
+    carried = config.vehicles if config.architecture == "bd" else 1
+    coupling = 4.0 if config.architecture == "bd" else 1.0
+    xi = OPERATING * m_upper
+    kp = carried * v_top / funnel_term(xi, floor, m_lower, m_upper)
+    position_gain = coupling * kp * funnel_slope(xi, floor, m_lower, m_upper)
+    candidate = Candidate(rho_inf, kp, position_gain=position_gain)
+    if config.mode == "kinematic":
+        lag = spec.vehicle.motor_lag
+        if position_gain * lag > 0.5:
+            candidate.warning = f"position loop {position_gain:.3g} 1/s too fast for motor_lag"
+        elif position_gain > POSITION_SHARE * rate:
+            candidate.warning = f"position loop {position_gain:.3g} 1/s too fast for {rate:g} Hz"
+        return candidate
+    vehicle = spec.vehicle
+    force = (
+        vehicle.mass[1] * a_top
+        + vehicle.drag_linear * v_top
+        + vehicle.drag_quadratic * v_top**2
+        + vehicle.disturbance_amplitude[1]
+    )
+    if u_max is not None and force >= u_max:
+        candidate.problem = (
+            f"the vehicles need {force:.4g} N (top speed, acceleration and disturbance of the "
+            f"heaviest) but u_max = {u_max:g} N"
+        )
+        return candidate
+
+    def velocity_gain(c: float) -> tuple[float, float]:
+        kv = force / funnel_term(OPERATING, c, 1.0, 1.0)
+        return kv, kv * funnel_slope(OPERATING, c, 1.0, 1.0) / vehicle.mass[0]
+
+    low, high = 1e-3, 1e3  # velocity loop gain falls as 1/c: bisect on log c
+    if velocity_gain(high)[1] > VELOCITY_SHARE * rate:
+        candidate.problem = "no velocity funnel keeps the velocity loop slow enough"
+        return candidate
+    for _ in range(100):
+        mid = math.sqrt(low * high)
+        if velocity_gain(mid)[1] > VELOCITY_SHARE * rate:
+            low = mid
+        else:
+            high = mid
+    candidate.c = high
+    candidate.kv, candidate.velocity_gain = velocity_gain(high)
+    if position_gain > POSITION_SHARE * rate:
+        candidate.warning = f"position loop {position_gain:.3g} 1/s too fast for {rate:g} Hz"
+    elif position_gain > candidate.velocity_gain / 2:
+        candidate.warning = "position loop not 2x slower than the velocity loop"
+    return candidate
+
+
+def _smallest_designable(config, rate, u_max) -> Candidate:
+    funnel = config.funnels[0]
+    top = max(funnel.m_lower, funnel.m_upper) * 0.999
+    best = design(config, rate, top, u_max)
+    if not best.feasible:
+        return best
+    low, high = top * 1e-6, top  # the position gain falls as rho_inf grows
+    for _ in range(60):
+        mid = math.sqrt(low * high)
+        trial = design(config, rate, mid, u_max)
+        if trial.feasible and not trial.warning:
+            high = mid
+        else:
+            low = mid
+    return design(config, rate, high, u_max)
+
+
+def _evidence(config, seeds, jobs) -> list[dict]:
+    spec = simulation_spec(config)
+    work = [(config, spec, spec.seed + k) for k in range(seeds)]
+    if jobs > 1:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            return list(pool.map(simulate_seed, work))
+    return [simulate_seed(job) for job in work]
+
+
+def _passes(config, runs, margin) -> bool:
+    return all(
+        r["peak"] < config.output_limit * (1 - 1e-9)
+        and r["held"]
+        and r["margin"] >= margin
+        and r["min_gap"] > config.collision_gap
+        and r["max_gap"] < config.connectivity_gap
+        for r in runs
+    )
+
+
+def tune(
+    config: PlatoonConfig,
+    rate: float,
+    *,
+    limit: float | None = None,
+    noise: float | None = None,
+    margin: float = 0.05,
+    seeds: int = 3,
+    refine: int = 4,
+    jobs: int = 2,
+    log=print,
+) -> tuple[PlatoonConfig | None, list[dict], Candidate]:
+    """Search as in the module doc; returns (config or None if infeasible, evidence, rules)."""
+    if noise is not None:
+        sensor = dict(config.raw.get("simulation", {}).get("sensor", {}), noise=noise)
+        config = config.replace("simulation", sensor=sensor)
+    candidate = _smallest_designable(config, rate, limit)
+    if not candidate.feasible:
+        return None, [], candidate
+    m_max = max(config.funnels[0].m_lower, config.funnels[0].m_upper)
+
+    def attempt(rho: float):
+        trial = design(config, rate, rho, limit)
+        if not trial.feasible:
+            return trial, None, []
+        tuned = _with(config, trial, rate, limit)
+        runs = _evidence(tuned, seeds, jobs)
+        ok = _passes(tuned, runs, margin)
+        log(
+            f"  rho_inf = {rho:.4g} m: {'pass' if ok else 'fail'} (closest "
+            f"{min(r['margin'] for r in runs):.3f}, peak {max(r['peak'] for r in runs):.4g})"
+        )
+        return trial, (tuned if ok else None), runs
+
+    rho, passing = candidate.rho_inf, None
+    while passing is None:  # widen until the simulation agrees
+        trial, tuned, runs = attempt(rho)
+        if tuned is not None:
+            passing, evidence, candidate = (rho, tuned), runs, trial
+        elif rho * 1.5 >= m_max:
+            candidate.problem = (
+                f"no rho_inf up to {rho:.4g} m keeps the funnels with margin {margin:g} "
+                f"within the output limit at {rate:g} Hz"
+            )
+            return None, runs, candidate
+        else:
+            rho *= 1.5
+    failing = passing[0] / 30.0  # then tighten by bisection on the simulation's verdict
+    for _ in range(refine):
+        rho = math.sqrt(failing * passing[0])
+        trial, tuned, runs = attempt(rho)
+        if tuned is not None:
+            passing, evidence, candidate = (rho, tuned), runs, trial
+        else:
+            failing = rho
+    return passing[1], evidence, candidate
+
+
+def write_tuned(
+    config: PlatoonConfig, evidence: list[dict], rules: Candidate, path: Path, margin: float
+) -> None:
+    """The tuned YAML, with what was measured as comments."""
+    raw = {k: v for k, v in config.raw.items()}
+    header = [
+        f"# Tuned by `ppc tune` for {config.rate_hz:g} Hz from {config.source}.",
+        f"# Design rules: kp = {rules.kp:.6g}, position loop {rules.position_gain:.4g} 1/s"
+        + (
+            ""
+            if rules.kv is None
+            else f"; kv = {rules.kv:.6g}, c = {rules.c:.6g} m/s, velocity loop "
+            f"{rules.velocity_gain:.4g} 1/s"
+        ),
+        f"# Evidence (simulated at {config.rate_hz:g} Hz, required margin {margin:g}):",
+    ]
+    for run in evidence:
+        header.append(
+            f"#   seed {run['seed']}: funnels {'held' if run['held'] else 'LOST'}, closest "
+            f"{100 * run['margin']:.1f}% of the width from an edge, peak |output| "
+            f"{run['peak']:.4g} {config.unit}, gaps {run['min_gap']:.4g}..{run['max_gap']:.4g} m"
+        )
+    body = yaml.safe_dump(raw, sort_keys=False, default_flow_style=None)
+    path.write_text("\n".join(header) + "\n" + body)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("config")
+    parser.add_argument("--rate", type=float, required=True, help="tick rate [Hz]")
+    parser.add_argument("--u-max", type=float, help="force limit [N] (dynamic mode)")
+    parser.add_argument("--v-max", type=float, help="speed command limit [m/s] (kinematic)")
+    parser.add_argument("--noise", type=float, help="range sensor noise std [m]")
+    parser.add_argument("--margin", type=float, default=0.05)
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--refine", type=int, default=4)
+    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--out", type=Path, help="where to write the tuned YAML")
+
+
+def run(args: argparse.Namespace) -> int:
+    config = load_config(args.config)
+    limit = args.u_max if config.mode == "dynamic" else args.v_max
+    if limit is None and math.isfinite(config.output_limit):
+        limit = config.output_limit
+    print(
+        f"tuning {config.source} for {args.rate:g} Hz"
+        + (f", |output| <= {limit:g} {config.unit}" if limit else "")
+    )
+    tuned, evidence, rules = tune(
+        config,
+        args.rate,
+        limit=limit,
+        noise=args.noise,
+        margin=args.margin,
+        seeds=args.seeds,
+        refine=args.refine,
+        jobs=args.jobs,
+    )
+    if tuned is None:
+        print(f"infeasible: {rules.problem}")
+        return 1
+    out = args.out or Path(config.source).with_name(
+        f"{Path(config.source).stem}_{args.rate:g}hz.yaml"
+    )
+    write_tuned(tuned, evidence, rules, out, args.margin)
+    print(
+        f"rho_inf = {rules.rho_inf:.4g} m, kp = {rules.kp:.4g}"
+        + ("" if rules.kv is None else f", kv = {rules.kv:.4g}, c = {rules.c:.4g} m/s")
+    )
+    print(f"wrote {out}")
+    return 0
