@@ -227,3 +227,25 @@ def test_cli_reports_config_errors(tmp_path, capsys):
     bad.write_text((CONFIG / "ir_robots.yaml").read_text().replace("vehicles: 4", "vehicles: 0"))
     assert main(["simulate", str(bad)]) == 2
     assert "platoon.vehicles" in capsys.readouterr().err
+
+
+def test_input_constraint_is_flagged_and_reported(paper_pf):
+    """|u| <= 8 kN on the paper's PF set-up: the force cannot follow the leader's acceleration.
+
+    The library clips the output and raises SATURATED on those ticks; when the funnel is then
+    lost it raises FUNNEL_VIOLATION, the summary reports which vehicles and when, and
+    `ppc check` refuses the config ("output saturates ...").
+    """
+    from ppc_embedded.sim.check import check_config
+
+    cfg = paper_pf.replace("limits", output=8000.0)
+    spec = dataclasses.replace(simulation_spec(cfg), duration=20.0)
+    result = simulate(cfg, spec)
+    m = result.metrics
+    saturated = (m.flags & 2) != 0
+    assert saturated.any() and (np.abs(result.outputs) <= 8000.0).all()
+    lost = ~m.funnel_held
+    assert lost.any() and (lost <= saturated).all()  # only saturated vehicles lost the funnel
+    assert ((m.flags[lost] & 1) != 0).all()
+    report = check_config(cfg.replace("simulation", duration=20.0), seeds=1)
+    assert not report.ok and any("saturates" in r for r in report.reasons)

@@ -33,7 +33,15 @@ from ppc_embedded.law import funnel_term
 from ppc_embedded.sim.models import make_leader
 from ppc_embedded.sim.scenario import SimulationSpec, simulation_spec
 
-__all__ = ["CheckReport", "LoopEstimate", "add_arguments", "check_config", "estimate_loops", "run"]
+__all__ = [
+    "CheckReport",
+    "LoopEstimate",
+    "add_arguments",
+    "check_config",
+    "estimate_loops",
+    "required_force",
+    "run",
+]
 
 CLEAN_LOOP = 1.0  # g T at or below which a sampled first-order loop does not overshoot
 
@@ -128,6 +136,18 @@ def leader_envelope(spec: SimulationSpec) -> tuple[float, float]:
     return float(np.abs(v).max()), float(np.abs(np.diff(v) / np.diff(t)).max())
 
 
+def required_force(spec: SimulationSpec, v_top: float, a_top: float) -> float:
+    """Force the heaviest vehicle needs at top speed and acceleration against the largest
+    disturbance (eq. nonlinear_dynamics with the ``simulation.vehicle`` ranges)."""
+    vehicle = spec.vehicle
+    return (
+        vehicle.mass[1] * a_top
+        + vehicle.drag_linear * v_top
+        + vehicle.drag_quadratic * v_top**2
+        + vehicle.disturbance_amplitude[1]
+    )
+
+
 def estimate_loops(
     config: PlatoonConfig, spec: SimulationSpec | None = None
 ) -> tuple[list[LoopEstimate], list[str]]:
@@ -171,12 +191,7 @@ def estimate_loops(
             )
         return loops, problems
     vehicle = spec.vehicle
-    v_force = (
-        vehicle.mass[1] * a_top
-        + vehicle.drag_linear * v_top
-        + vehicle.drag_quadratic * v_top**2
-        + vehicle.disturbance_amplitude[1]
-    )
+    v_force = required_force(spec, v_top, a_top)
     vf = config.velocity_funnel
     kv = min(config.kv)
     xi = operating_point(v_force / kv, vf.c, 1.0, 1.0, inside)

@@ -10,7 +10,8 @@ The documented search:
    smallest value whose loop gain stays within ``VELOCITY_SHARE`` of the tick rate. The position
    loop must stay within ``POSITION_SHARE`` of the rate and below half of the velocity loop
    (kinematic: ``gain * motor_lag <= 0.5``). The smallest ``rho_inf`` meeting these rules is
-   found by bisection.
+   found by bisection. Three sets of shares (``RULE_LEVELS``, from aggressive to conservative)
+   are tried and the passing design with the smallest ``rho_inf`` wins.
 2. **Evidence by simulation** at the tick rate over ``--seeds`` vehicle draws, with the sensor
    noise: funnels held with ``--margin`` to spare, outputs within ``--u-max``/``--v-max``, gaps
    within limits. Failing candidates get a wider ``rho_inf`` (x 1.5) until one passes, then
@@ -31,14 +32,26 @@ import yaml
 
 from ppc_embedded.config import PlatoonConfig, load_config, parse_config
 from ppc_embedded.law import funnel_term
-from ppc_embedded.sim.check import funnel_slope, leader_envelope, simulate_seed
+from ppc_embedded.sim.check import (
+    funnel_slope,
+    leader_envelope,
+    required_force,
+    simulate_seed,
+)
 from ppc_embedded.sim.scenario import simulation_spec
 
 __all__ = ["Candidate", "add_arguments", "design", "run", "tune"]
 
-OPERATING = 0.5  # steady operating point as a fraction of the funnel edge
-POSITION_SHARE = 0.5  # position loop gain <= this * rate
-VELOCITY_SHARE = 0.5  # velocity loop gain <= this * rate
+
+@dataclasses.dataclass(frozen=True)
+class Rules:
+    operating: float = 0.5  # steady operating point as a fraction of the funnel edge
+    position_share: float = 0.5  # position loop gain <= this * rate
+    velocity_share: float = 0.5  # velocity loop gain <= this * rate
+
+
+# tried in this order; the one that passes with the smallest rho_inf wins
+RULE_LEVELS = (Rules(0.5, 0.5, 0.5), Rules(0.5, 0.25, 0.25), Rules(0.4, 0.12, 0.12))
 
 
 @dataclasses.dataclass
@@ -70,7 +83,13 @@ def _with(config: PlatoonConfig, candidate: Candidate, rate: float, limit: float
     return parse_config(raw, config.source)
 
 
-def design(config: PlatoonConfig, rate: float, rho_inf: float, u_max: float | None) -> Candidate:
+def design(
+    config: PlatoonConfig,
+    rate: float,
+    rho_inf: float,
+    u_max: float | None,
+    rules: Rules = RULE_LEVELS[0],
+) -> Candidate:
     """Apply the design rules for one ``rho_inf`` (same funnel shape for every vehicle)."""
     spec = simulation_spec(config)
     v_top, a_top = leader_envelope(spec)
@@ -81,7 +100,7 @@ def design(config: PlatoonConfig, rate: float, rho_inf: float, u_max: float | No
     floor = rho_inf / max(m_lower, m_upper)
     carried = config.vehicles if config.architecture == "bd" else 1
     coupling = 4.0 if config.architecture == "bd" else 1.0
-    xi = OPERATING * m_upper
+    xi = rules.operating * m_upper
     kp = carried * v_top / funnel_term(xi, floor, m_lower, m_upper)
     position_gain = coupling * kp * funnel_slope(xi, floor, m_lower, m_upper)
     candidate = Candidate(rho_inf, kp, position_gain=position_gain)
@@ -89,16 +108,11 @@ def design(config: PlatoonConfig, rate: float, rho_inf: float, u_max: float | No
         lag = spec.vehicle.motor_lag
         if position_gain * lag > 0.5:
             candidate.warning = f"position loop {position_gain:.3g} 1/s too fast for motor_lag"
-        elif position_gain > POSITION_SHARE * rate:
+        elif position_gain > rules.position_share * rate:
             candidate.warning = f"position loop {position_gain:.3g} 1/s too fast for {rate:g} Hz"
         return candidate
     vehicle = spec.vehicle
-    force = (
-        vehicle.mass[1] * a_top
-        + vehicle.drag_linear * v_top
-        + vehicle.drag_quadratic * v_top**2
-        + vehicle.disturbance_amplitude[1]
-    )
+    force = required_force(spec, v_top, a_top)
     if u_max is not None and force >= u_max:
         candidate.problem = (
             f"the vehicles need {force:.4g} N (top speed, acceleration and disturbance of the "
@@ -107,43 +121,43 @@ def design(config: PlatoonConfig, rate: float, rho_inf: float, u_max: float | No
         return candidate
 
     def velocity_gain(c: float) -> tuple[float, float]:
-        kv = force / funnel_term(OPERATING, c, 1.0, 1.0)
-        return kv, kv * funnel_slope(OPERATING, c, 1.0, 1.0) / vehicle.mass[0]
+        kv = force / funnel_term(rules.operating, c, 1.0, 1.0)
+        return kv, kv * funnel_slope(rules.operating, c, 1.0, 1.0) / vehicle.mass[0]
 
     low, high = 1e-3, 1e3  # velocity loop gain falls as 1/c: bisect on log c
-    if velocity_gain(high)[1] > VELOCITY_SHARE * rate:
+    if velocity_gain(high)[1] > rules.velocity_share * rate:
         candidate.problem = "no velocity funnel keeps the velocity loop slow enough"
         return candidate
     for _ in range(100):
         mid = math.sqrt(low * high)
-        if velocity_gain(mid)[1] > VELOCITY_SHARE * rate:
+        if velocity_gain(mid)[1] > rules.velocity_share * rate:
             low = mid
         else:
             high = mid
     candidate.c = high
     candidate.kv, candidate.velocity_gain = velocity_gain(high)
-    if position_gain > POSITION_SHARE * rate:
+    if position_gain > rules.position_share * rate:
         candidate.warning = f"position loop {position_gain:.3g} 1/s too fast for {rate:g} Hz"
     elif position_gain > candidate.velocity_gain / 2:
         candidate.warning = "position loop not 2x slower than the velocity loop"
     return candidate
 
 
-def _smallest_designable(config, rate, u_max) -> Candidate:
+def _smallest_designable(config, rate, u_max, rules: Rules) -> Candidate:
     funnel = config.funnels[0]
     top = max(funnel.m_lower, funnel.m_upper) * 0.999
-    best = design(config, rate, top, u_max)
+    best = design(config, rate, top, u_max, rules)
     if not best.feasible:
         return best
     low, high = top * 1e-6, top  # the position gain falls as rho_inf grows
     for _ in range(60):
         mid = math.sqrt(low * high)
-        trial = design(config, rate, mid, u_max)
+        trial = design(config, rate, mid, u_max, rules)
         if trial.feasible and not trial.warning:
             high = mid
         else:
             low = mid
-    return design(config, rate, high, u_max)
+    return design(config, rate, high, u_max, rules)
 
 
 def _evidence(config, seeds, jobs) -> list[dict]:
@@ -178,17 +192,29 @@ def tune(
     jobs: int = 2,
     log=print,
 ) -> tuple[PlatoonConfig | None, list[dict], Candidate]:
-    """Search as in the module doc; returns (config or None if infeasible, evidence, rules)."""
+    """Search as in the module doc; returns (config or None if infeasible, evidence, design)."""
     if noise is not None:
         sensor = dict(config.raw.get("simulation", {}).get("sensor", {}), noise=noise)
         config = config.replace("simulation", sensor=sensor)
-    candidate = _smallest_designable(config, rate, limit)
+    best = None
+    for rules in RULE_LEVELS:
+        found = _search(config, rate, rules, limit, margin, seeds, refine, jobs, log)
+        if found[0] is not None and (best is None or found[2].rho_inf < best[2].rho_inf):
+            best = found
+        elif best is None:
+            failure = found
+    return best if best is not None else failure
+
+
+def _search(config, rate, rules, limit, margin, seeds, refine, jobs, log):
+    """The rho_inf search of the module doc for one set of design rules."""
+    candidate = _smallest_designable(config, rate, limit, rules)
     if not candidate.feasible:
         return None, [], candidate
     m_max = max(config.funnels[0].m_lower, config.funnels[0].m_upper)
 
     def attempt(rho: float):
-        trial = design(config, rate, rho, limit)
+        trial = design(config, rate, rho, limit, rules)
         if not trial.feasible:
             return trial, None, []
         tuned = _with(config, trial, rate, limit)

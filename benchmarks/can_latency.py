@@ -1,0 +1,172 @@
+"""CAN node timing on python-can's ``virtual`` bus (in-process): prints the figures.
+
+1. latency: last sensor frame in (the ``PlantSync`` of a lock-step tick, right after the range and
+   speed frames) to the command frame out, median and p99, one node of the paper's PF config;
+2. tick jitter of a real-time node at 100 Hz: deviation of the command frames' inter-arrival
+   times from 10 ms (p50, p99, max) and the node's overruns;
+3. capacity: the most nodes one process serves at 100 Hz in real time (fed with range and speed
+   frames at 100 Hz by a thread of the same process) with >= 99 % of the ticks on time.
+
+    python benchmarks/can_latency.py [--samples 2000] [--seconds 5]
+
+Timing on a shared machine is noisy: run it a few times and quote the median run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+import threading
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bridges.can.codec import Codec, Command, FrontRange, PlantSync, Speed
+from bridges.can.node import CanNode
+from bridges.runtime import Ticker
+from ppc_embedded import PlatoonConfig, load_config
+
+CONFIG = Path(__file__).resolve().parents[1] / "config" / "paper_pf.yaml"
+_channels = itertools.count()
+
+
+def channel() -> str:
+    return f"ppc-bench-{next(_channels)}"
+
+
+def latency(config: PlatoonConfig, samples: int) -> np.ndarray:
+    """Seconds from sending PlantSync(k) to receiving Command(k), lock-step."""
+    name = channel()
+    plant_bus = can.Bus(interface="virtual", channel=name)
+    node_bus = can.Bus(interface="virtual", channel=name)
+    node = CanNode(config, 1, node_bus, lockstep=True)
+    codec = Codec()
+    node.start()
+    out = []
+    try:
+        for k in range(samples):
+            plant_bus.send(codec.encode(FrontRange(1, 4.0 + 1e-4 * (k % 7))))
+            plant_bus.send(codec.encode(Speed(1, 1.0)))
+            sync = codec.encode(PlantSync(k, True))
+            start = time.perf_counter()
+            plant_bus.send(sync)
+            while True:
+                msg = plant_bus.recv(5.0)
+                if msg is None:
+                    raise RuntimeError("node did not answer")
+                frame = codec.decode(msg)
+                if isinstance(frame, Command) and frame.tick == k & 0xFFFF:
+                    out.append(time.perf_counter() - start)
+                    break
+    finally:
+        node.stop()
+        node_bus.shutdown()
+        plant_bus.shutdown()
+    return np.array(out)
+
+
+class Feeder:
+    """A thread sending FrontRange + Speed of vehicle i on ``buses[i-1]`` at ``rate_hz``."""
+
+    def __init__(self, buses: list[can.BusABC], rate_hz: float) -> None:
+        self.buses, self.rate_hz = buses, rate_hz
+        self.codec = Codec()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self.run, daemon=True)
+
+    def run(self) -> None:
+        ticker = Ticker(self.rate_hz, sleep=self.stop.wait)
+        while not self.stop.is_set():
+            ticker.wait()
+            for i, bus in enumerate(self.buses, start=1):
+                bus.send(self.codec.encode(FrontRange(i, 4.0)))
+                bus.send(self.codec.encode(Speed(i, 1.0)))
+
+    def __enter__(self) -> Feeder:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        self.thread.join()
+
+
+def realtime(config: PlatoonConfig, seconds: float) -> tuple[list[float], int, float]:
+    """Run all of config's vehicles as real-time nodes on separate virtual buses for ``seconds``.
+
+    Returns the inter-arrival times of vehicle 1's commands, the total overruns and the fraction
+    of the expected commands that were sent.
+    """
+    n = config.vehicles
+    names = [channel() for _ in range(n)]
+    node_buses = [can.Bus(interface="virtual", channel=name) for name in names]
+    feed_buses = [can.Bus(interface="virtual", channel=name) for name in names]
+    arrivals: list[float] = []
+    nodes = [CanNode(config, i, node_buses[i - 1]) for i in range(1, n + 1)]
+    probe = can.Notifier(  # vehicle 1's commands, time-stamped on arrival
+        feed_buses[0], [lambda msg: arrivals.append(time.perf_counter())], timeout=0.1
+    )
+    feed_buses[0].set_filters(
+        [{"can_id": Codec().arbitration_id(Command, 1), "can_mask": 0x7FF, "extended": False}]
+    )
+    try:
+        with Feeder(feed_buses, config.rate_hz):
+            for node in nodes:
+                node.start()
+            time.sleep(seconds)
+            for node in nodes:
+                node.driver.stop()
+            ticks = sum(node.ticks for node in nodes)
+            overruns = sum(node.driver.overruns for node in nodes)
+    finally:
+        probe.stop()
+        for node in nodes:
+            node.stop()
+        for bus in node_buses + feed_buses:
+            bus.shutdown()
+    expected = n * seconds * config.rate_hz
+    return list(np.diff(arrivals)), overruns, (ticks - overruns) / expected
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=2000)
+    parser.add_argument("--seconds", type=float, default=5.0)
+    args = parser.parse_args()
+    base = load_config(CONFIG)
+
+    lat = latency(base, args.samples) * 1e6
+    print(
+        f"latency sensor-in -> command-out (lock-step, virtual bus, {len(lat)} samples): "
+        f"median {np.median(lat):.0f} us, p99 {np.percentile(lat, 99):.0f} us"
+    )
+
+    one = base.replace("platoon", vehicles=1, rate_hz=100.0)
+    gaps, overruns, served = realtime(one, args.seconds)
+    jitter = np.abs(np.array(gaps) - 0.01) * 1e6
+    print(
+        f"tick jitter at 100 Hz (1 node, {len(gaps)} intervals): p50 {np.median(jitter):.0f} us, "
+        f"p99 {np.percentile(jitter, 99):.0f} us, max {jitter.max():.0f} us; "
+        f"overruns {overruns}, commands {served:.1%}"
+    )
+
+    best = 0
+    for n in (1, 5, 10, 20, 40, 60, 80, 120):
+        config = base.replace("platoon", vehicles=n, rate_hz=100.0)
+        _, overruns, served = realtime(config, min(args.seconds, 3.0))
+        ok = served >= 0.99  # <= 1 % of the deadlines missed (the machine is shared)
+        print(f"  {n:4d} nodes at 100 Hz: overruns {overruns}, commands {served:.1%}")
+        if not ok:
+            break
+        best = n
+    print(f"capacity: {best} vehicles served at 100 Hz in real time by one process")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,465 @@
+"""``ppc plant mavlink``: the platoon of the paper's robot experiment behind emulated autopilots.
+
+One simulated ArduPilot Rover per follower (:class:`~bridges.mavlink.autopilot.RoverAutopilot`),
+each with its own system id and UDP port on 127.0.0.1 (``udpin``: it answers whoever talks to
+it). The physics is :mod:`ppc_embedded.sim.models`: the scripted leader, the followers'
+first-order speed response (``KinematicRobots``) and the infrared ``RangeSensor`` of the
+``simulation:`` section, one for the front and one for the rear of every rover. Each rover
+streams HEARTBEAT (1 Hz), ATTITUDE, LOCAL_POSITION_NED and DISTANCE_SENSOR (front: orientation
+0, rear: ``rear_orientation``) at the rates the node asks for (1 Hz until it does).
+
+Clocks:
+
+* ``realtime``: one step per control period on absolute deadlines (:class:`bridges.runtime.Ticker`),
+  serving the sockets while it waits;
+* ``lockstep``: step k ends with SYSTEM_TIME(time_boot_ms = k / rate) to every rover, the sync;
+  a node ticks on it and answers with a set-point stamped with the same time_boot_ms; the plant
+  integrates step k only when every attached rover has answered (or ``lockstep_timeout`` s of
+  wall time passed). The run is then as fast as the computers allow and independent of load.
+
+The leader stands still until every rover has been armed in GUIDED for ``leader_delay`` s (the
+nodes learn of it from the next 1 Hz heartbeat and engage), then starts its profile.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from bridges.mavlink.autopilot import RoverAutopilot, RoverParams
+from bridges.mavlink.background import Background
+from bridges.mavlink.link import Link, wait_any
+from bridges.mavlink.protocol import UNKNOWN_DISTANCE, load_signing_key, parse_orientation
+from bridges.runtime import Shutdown, Ticker
+from ppc_embedded.config import ConfigError, PlatoonConfig, load_config
+from ppc_embedded.sim.models import Leader, RangeSensor, build_plant
+from ppc_embedded.sim.scenario import simulation_spec
+
+__all__ = ["MavlinkRoverPlant", "add_arguments", "run"]
+
+log = logging.getLogger(__name__)
+LOOPBACK = "127.0.0.1"
+HEARTBEAT_PERIOD = 1.0  # s
+CLOCKS = ("lockstep", "realtime")
+
+
+class _HeldLeader:
+    """The configured leader profile, started when the plant says so (stands still before)."""
+
+    def __init__(self, profile: Leader) -> None:
+        self.profile = profile
+        self.start: float | None = None
+
+    def speed(self, t: float) -> float:
+        return 0.0 if self.start is None or t < self.start else self.profile.speed(t - self.start)
+
+
+@dataclass
+class _Rover:
+    index: int  # follower i = 1..N
+    link: Link
+    autopilot: RoverAutopilot
+    attached: bool = False  # a peer has sent us a valid message
+    down_until: float = -math.inf  # simulated link loss: no rx/tx before this plant time
+    last_sent: dict[int, float] = field(default_factory=dict)
+
+
+class MavlinkRoverPlant(Background):
+    """N emulated Rover autopilots on loopback UDP around one simulated platoon."""
+
+    def __init__(
+        self,
+        config: PlatoonConfig,
+        *,
+        ports: Sequence[int] | None = None,
+        sysid_base: int = 1,
+        clock: str = "lockstep",
+        params: RoverParams | None = None,
+        rear_orientation: int = mavlink.MAV_SENSOR_ROTATION_YAW_180,
+        signing_key: bytes | None = None,
+        seed: int | None = None,
+        substeps: int | None = None,
+        lockstep_timeout: float = 1.0,
+        leader_delay: float = 2.0,
+        on_step: Callable[[MavlinkRoverPlant], None] | None = None,
+    ) -> None:
+        if config.mode != "kinematic":
+            raise ConfigError(f"{config.source}: the MAVLink plant emulates kinematic rovers")
+        if clock not in CLOCKS:
+            raise ValueError(f"clock must be one of {CLOCKS}, got {clock!r}")
+        n = config.vehicles
+        ports = list(ports) if ports is not None else [0] * n
+        if len(ports) != n:
+            raise ValueError(f"need {n} ports (one per rover), got {len(ports)}")
+        if not 1 <= sysid_base <= 255 - n + 1:
+            raise ValueError(f"sysid_base must leave room for {n} system ids in 1..255")
+        spec = simulation_spec(config)
+        sensor = spec.sensor
+        if not math.isfinite(sensor.max_range):
+            raise ConfigError(
+                f"{config.source}: simulation.sensor.max_range must be set (DISTANCE_SENSOR "
+                "reports max_distance)"
+            )
+        super().__init__()
+        self._thread_name = "mavlink-plant"
+        self.config = config
+        self.clock = clock
+        self.dt = 1.0 / config.rate_hz
+        self.substeps = substeps or spec.substeps
+        self.lockstep_timeout = lockstep_timeout
+        self.leader_delay = leader_delay
+        self._ready_since: float | None = None
+        self.on_step = on_step
+        self.rear_orientation = rear_orientation
+        self.plant, self.front_sensor = build_plant(config, spec, seed)
+        self.leader = _HeldLeader(self.plant.leader)
+        self.plant.leader = self.leader
+        self.plant.v[0] = 0.0
+        self.rear_sensor = RangeSensor(sensor, np.random.default_rng(spec.seed + 7919))
+        self.min_cm = round(sensor.min_range * 100)
+        self.max_cm = min(round(sensor.max_range * 100), UNKNOWN_DISTANCE - 1)
+        self.body_speed = np.zeros(n)  # the autopilots' targets this step
+        self.step_count = 0
+        self.lockstep_timeouts = 0
+        self.rovers: list[_Rover] = []
+        params = params or RoverParams(wp_speed=min(0.5, spec.vehicle.max_speed))
+        try:
+            for i, port in enumerate(ports, start=1):
+                sysid = sysid_base + i - 1
+                link = Link(
+                    f"udpin:{LOOPBACK}:{port}",
+                    source_system=sysid,
+                    source_component=mavlink.MAV_COMP_ID_AUTOPILOT1,
+                    signing_key=signing_key,
+                )
+                self.rovers.append(_Rover(i, link, RoverAutopilot(sysid, params)))
+        except BaseException:
+            self.close()
+            raise
+
+    # --- state for callers ---------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        return self.plant.t
+
+    @property
+    def ports(self) -> list[int]:
+        return [r.link.local_port for r in self.rovers]
+
+    @property
+    def urls(self) -> list[str]:
+        """Connection strings a node uses to reach each rover."""
+        return [f"udpout:{LOOPBACK}:{port}" for port in self.ports]
+
+    @property
+    def autopilots(self) -> list[RoverAutopilot]:
+        return [r.autopilot for r in self.rovers]
+
+    @property
+    def leader_started(self) -> float | None:
+        return self.leader.start
+
+    def blackout(self, i: int, duration: float) -> None:
+        """Cut rover i's link both ways for ``duration`` s of plant time (radio loss)."""
+        rover = self.rovers[i - 1]
+        rover.down_until = self.t + duration
+
+    # --- sockets -------------------------------------------------------------------------------
+    def _serve(self, timeout: float) -> None:
+        """Handle all input now, waiting up to ``timeout`` s for the first of it."""
+        if timeout > 0:
+            wait_any([r.link for r in self.rovers], timeout)
+        t = self.t
+        for rover in self.rovers:
+            for msg in rover.link.receive():
+                if t < rover.down_until:
+                    continue
+                rover.attached = True
+                for reply in rover.autopilot.handle(msg, t):
+                    rover.link.send(reply)
+
+    def _serve_until(self, duration: float) -> None:
+        end = time.monotonic() + duration
+        while not self._stop.is_set():
+            remaining = end - time.monotonic()
+            self._serve(max(0.0, remaining))
+            if remaining <= 0:
+                return
+
+    def _emit(self, lockstep: bool) -> None:
+        """Send what is due at the current plant time: streams, heartbeats, the sync."""
+        t = self.t
+        ms = round(t * 1000)
+        gaps = self.plant.gaps
+        rear_true = np.append(gaps[1:], math.inf)
+        front = self.front_sensor.measure(t, gaps)
+        rear = self.rear_sensor.measure(t, rear_true)
+        for rover in self.rovers:
+            if t < rover.down_until:
+                continue
+            i, ap = rover.index, rover.autopilot
+            heading = ap.heading
+            forward = (front[i - 1], gaps[i - 1], rear[i - 1], rear_true[i - 1])
+            if math.cos(heading) < 0:  # sensors are body-fixed: turned around, they swap
+                forward = forward[2:] + forward[:2]
+            due = self._due(rover, mavlink.MAVLINK_MSG_ID_HEARTBEAT, HEARTBEAT_PERIOD)
+            messages = [self._heartbeat(ap)] if due else []
+            if self._due(rover, mavlink.MAVLINK_MSG_ID_ATTITUDE):
+                messages.append(
+                    mavlink.MAVLink_attitude_message(ms, 0.0, 0.0, heading, 0.0, 0.0, 0.0)
+                )
+            if self._due(rover, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+                p, v = float(self.plant.p[i]), float(self.plant.v[i])
+                messages.append(
+                    mavlink.MAVLink_local_position_ned_message(ms, p, 0.0, 0.0, v, 0.0, 0.0)
+                )
+            if self._due(rover, mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR):
+                messages.append(
+                    self._distance(ms, 0, mavlink.MAV_SENSOR_ROTATION_NONE, *forward[:2])
+                )
+                messages.append(self._distance(ms, 1, self.rear_orientation, *forward[2:]))
+            if lockstep:
+                messages.append(mavlink.MAVLink_system_time_message(0, ms))
+            for msg in messages:
+                rover.link.send(msg)
+
+    def _due(self, rover: _Rover, msg_id: int, period: float | None = None) -> bool:
+        period = rover.autopilot.intervals[msg_id] if period is None else period
+        last = rover.last_sent.get(msg_id, -math.inf)
+        if self.t - last < period - 1e-9:
+            return False
+        rover.last_sent[msg_id] = self.t
+        return True
+
+    @staticmethod
+    def _heartbeat(ap: RoverAutopilot) -> mavlink.MAVLink_heartbeat_message:
+        base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if ap.armed:
+            base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        if ap.guided:
+            base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        status = mavlink.MAV_STATE_ACTIVE if ap.armed else mavlink.MAV_STATE_STANDBY
+        return mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_GROUND_ROVER,
+            mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base,
+            ap.mode,
+            status,
+            3,
+        )
+
+    def _distance(
+        self, ms: int, sensor_id: int, orientation: int, measured: float, true_gap: float
+    ) -> mavlink.MAVLink_distance_sensor_message:
+        """DISTANCE_SENSOR in cm; a NaN reading is sent as what the sensor would report."""
+        if math.isfinite(measured):
+            cm = round(measured * 100)
+        elif math.isfinite(true_gap) and self.min_cm <= true_gap * 100 <= self.max_cm:
+            cm = UNKNOWN_DISTANCE  # a dropout: no reading
+        else:  # out of range: the reading is outside [min, max]_distance
+            cm = UNKNOWN_DISTANCE - 1 if not math.isfinite(true_gap) else round(true_gap * 100)
+        cm = max(0, min(UNKNOWN_DISTANCE, cm))
+        return mavlink.MAVLink_distance_sensor_message(
+            ms,
+            self.min_cm,
+            self.max_cm,
+            cm,
+            mavlink.MAV_DISTANCE_SENSOR_INFRARED,
+            sensor_id,
+            orientation,
+            0,
+        )
+
+    # --- stepping ------------------------------------------------------------------------------
+    def _wait_for_answers(self) -> None:
+        """Lock-step: serve until every attached, connected rover answered this step's sync."""
+        ms = round(self.t * 1000)
+        deadline = time.monotonic() + self.lockstep_timeout
+        while not self._stop.is_set():
+            waiting = [
+                r
+                for r in self.rovers
+                if r.attached and self.t >= r.down_until and r.autopilot.last_setpoint_ms < ms
+            ]
+            if not waiting:
+                return
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                self.lockstep_timeouts += 1
+                log.warning(
+                    "t=%.2f: no set-point from rover(s) %s within %.1f s; stepping on",
+                    self.t,
+                    [r.index for r in waiting],
+                    self.lockstep_timeout,
+                )
+                return
+            self._serve(min(remaining, 0.05))
+
+    def _advance(self, dt: float) -> None:
+        t = self.t
+        if self.leader.start is None:
+            ready = all(r.autopilot.armed and r.autopilot.guided for r in self.rovers)
+            if not ready:
+                self._ready_since = None
+            elif self._ready_since is None:
+                self._ready_since = t
+            if ready and t - self._ready_since >= self.leader_delay - 1e-9:
+                self.leader.start = t
+                log.info("t=%.2f: every rover armed in GUIDED, the leader starts", t)
+        for k, rover in enumerate(self.rovers):
+            self.body_speed[k] = rover.autopilot.update(t, dt)
+        headings = np.array([r.autopilot.heading for r in self.rovers])
+        self.plant.advance(dt, self.body_speed * np.cos(headings), self.substeps)
+        self.step_count += 1
+        if self.on_step is not None:
+            self.on_step(self)
+
+    def wait_attached(self, timeout: float | None = None) -> bool:
+        """Serve until every rover has a peer (lock-step needs them all before step 0)."""
+        end = math.inf if timeout is None else time.monotonic() + timeout
+        next_heartbeat = time.monotonic()
+        while not self._stop.is_set() and time.monotonic() < end:
+            if all(r.attached for r in self.rovers):
+                return True
+            if time.monotonic() >= next_heartbeat:  # 1 Hz wall time: the plant clock is halted
+                next_heartbeat += HEARTBEAT_PERIOD
+                for rover in self.rovers:
+                    rover.link.send(self._heartbeat(rover.autopilot))
+            self._serve(0.05)
+        return all(r.attached for r in self.rovers)
+
+    def run(self, duration: float | None = None) -> None:
+        """Run until ``duration`` s of plant time have passed or :meth:`stop` is called."""
+        end = math.inf if duration is None else self.t + duration
+        if self.clock == "lockstep":
+            if not self.wait_attached():
+                return
+            while not self._stop.is_set() and self.t < end - 1e-9:
+                self._serve(0.0)
+                self._emit(lockstep=True)
+                self._wait_for_answers()
+                self._advance(self.dt)
+            return
+        ticker = Ticker(self.config.rate_hz, sleep=self._serve_until)
+        last = ticker.wait()
+        while not self._stop.is_set() and self.t < end - 1e-9:
+            self._emit(lockstep=False)
+            k = ticker.wait()
+            self._advance((k - last) * self.dt)
+            last = k
+
+    def close(self) -> None:
+        for rover in self.rovers:
+            rover.link.close()
+
+
+# --- CLI -----------------------------------------------------------------------------------------
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.description = "Simulated ArduPilot Rover autopilots (one per follower) on loopback UDP."
+    parser.add_argument("--config", required=True, help="platoon YAML with a simulation: section")
+    parser.add_argument(
+        "--port-base",
+        type=int,
+        default=14560,
+        help="rover i listens on udpin:127.0.0.1:PORT_BASE+i-1 (0: any free port each)",
+    )
+    parser.add_argument("--sysid-base", type=int, default=1, help="rover i has system id BASE+i-1")
+    parser.add_argument("--clock", choices=CLOCKS, default="realtime")
+    parser.add_argument("--duration", type=float, default=None, help="plant seconds, then exit")
+    parser.add_argument("--seed", type=int, default=None, help="override simulation.seed")
+    parser.add_argument("--wp-speed", type=float, default=0.5, help="WP_SPEED [m/s]")
+    parser.add_argument(
+        "--rear-orientation",
+        default="YAW_180",
+        help="MAV_SENSOR_ORIENTATION of the rear rangefinder (ArduPilot: YAW_180 = 4)",
+    )
+    parser.add_argument("--lockstep-timeout", type=float, default=1.0, help="wall s per step")
+    parser.add_argument(
+        "--leader-delay",
+        type=float,
+        default=2.0,
+        help="s the rovers must be armed in GUIDED before the leader starts",
+    )
+    _signing_arguments(parser)
+    parser.add_argument("--csv", help="write t, leader and follower positions, speeds, gaps")
+
+
+def _signing_arguments(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--signing-key-file", help="MAVLink 2 signing: 64 hex digits or passphrase")
+    group.add_argument("--signing-key-env", help="... or the environment variable holding it")
+
+
+def signing_key_from(args: argparse.Namespace) -> bytes | None:
+    """The key named by ``--signing-key-file`` / ``--signing-key-env`` (ConfigError if bad)."""
+    try:
+        return load_signing_key(args.signing_key_file, args.signing_key_env)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+class _CsvLog:
+    def __init__(self, path: str, n: int) -> None:
+        self.file = open(path, "w", newline="", encoding="utf-8")  # noqa: SIM115 (closed in close)
+        self.writer = csv.writer(self.file)
+        self.writer.writerow(
+            ["t"]
+            + [f"p{i}" for i in range(n + 1)]
+            + [f"v{i}" for i in range(n + 1)]
+            + [f"gap{i}" for i in range(1, n + 1)]
+        )
+
+    def __call__(self, plant: MavlinkRoverPlant) -> None:
+        p = plant.plant
+        self.writer.writerow([f"{p.t:.4f}", *(f"{x:.5f}" for x in (*p.p, *p.v, *p.gaps))])
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    config = load_config(args.config)
+    n = config.vehicles
+    ports = [0] * n if args.port_base == 0 else [args.port_base + i for i in range(n)]
+    shutdown = Shutdown()
+    shutdown.install_signals()
+    sink = _CsvLog(args.csv, n) if args.csv else None
+    if sink is not None:
+        shutdown.on_close(sink.close)
+    try:
+        params = RoverParams(wp_speed=args.wp_speed)
+        rear = parse_orientation(args.rear_orientation)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    plant = MavlinkRoverPlant(
+        config,
+        ports=ports,
+        sysid_base=args.sysid_base,
+        clock=args.clock,
+        params=params,
+        rear_orientation=rear,
+        signing_key=signing_key_from(args),
+        seed=args.seed,
+        lockstep_timeout=args.lockstep_timeout,
+        leader_delay=args.leader_delay,
+        on_step=sink,
+    )
+    shutdown.on_close(plant.stop)
+    for i, (ap, url) in enumerate(zip(plant.autopilots, plant.urls, strict=True), start=1):
+        print(f"rover {i}: sysid {ap.sysid}, node --vehicle {i} --url {url}", flush=True)
+    plant.start(args.duration)
+    try:
+        while plant.running and not shutdown.wait(0.2):
+            pass
+    finally:
+        shutdown.close()
+    return 0

@@ -1,0 +1,256 @@
+"""The MAVLink rules the node and the plant share, as pure functions (no sockets, no clock).
+
+Decoding: ``DISTANCE_SENSOR`` to a gap in metres (NaN when invalid), ``LOCAL_POSITION_NED`` and
+``ATTITUDE.yaw`` to the signed forward speed, a ``HEARTBEAT`` to "is the vehicle in GUIDED /
+OFFBOARD". Encoding: the kinematic command v_d of eq. (v_d_predecessor_f) as a body-frame,
+velocity-only ``SET_POSITION_TARGET_LOCAL_NED``, and the type_mask rules ArduPilot Rover needs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+__all__ = [
+    "GUIDED",
+    "HOLD",
+    "ROVER_MODES",
+    "SetpointMask",
+    "decode_type_mask",
+    "forward_speed",
+    "is_guided",
+    "load_signing_key",
+    "mode_name",
+    "parse_mode",
+    "parse_orientation",
+    "range_m",
+    "setpoint_message",
+    "statustext_message",
+    "velocity_type_mask",
+]
+
+#: ArduPilot Rover 4.x flight modes (``MODE`` parameter / HEARTBEAT.custom_mode).
+ROVER_MODES: dict[str, int] = {
+    "MANUAL": 0,
+    "ACRO": 1,
+    "STEERING": 3,
+    "HOLD": 4,
+    "LOITER": 5,
+    "FOLLOW": 6,
+    "SIMPLE": 7,
+    "AUTO": 10,
+    "RTL": 11,
+    "SMART_RTL": 12,
+    "GUIDED": 15,
+}
+GUIDED = ROVER_MODES["GUIDED"]
+HOLD = ROVER_MODES["HOLD"]
+PX4_MAIN_MODE_OFFBOARD = 6  # PX4 custom_mode bits 16..23 (px4_custom_mode.h)
+
+UNKNOWN_DISTANCE = 65535  # DISTANCE_SENSOR.current_distance: "UINT16_MAX for unknown"
+SIGNAL_INVALID = 1  # DISTANCE_SENSOR.signal_quality: 0 unknown, 1 invalid, 100 perfect
+
+IGNORE_POSITION = (
+    mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE
+)
+IGNORE_VELOCITY = (
+    mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+)
+IGNORE_ACCELERATION = (
+    mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+)
+IGNORE_YAW = mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+IGNORE_YAW_RATE = mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+BODY_FRAMES = {
+    "body_ned": mavlink.MAV_FRAME_BODY_NED,
+    "body_offset_ned": mavlink.MAV_FRAME_BODY_OFFSET_NED,
+}
+STATUSTEXT_LEN = 50
+
+
+def velocity_type_mask(reversing: bool) -> int:
+    """type_mask of a velocity-only set-point: position, acceleration and yaw ignored.
+
+    ArduPilot Rover drops a set-point whose acceleration bits are not all set. With yaw *and*
+    yaw_rate ignored it steers to the velocity's direction, so a negative body vx turns the
+    rover around; ``reversing=True`` un-ignores yaw_rate (sent as 0) so that it backs up.
+    """
+    mask = IGNORE_POSITION | IGNORE_ACCELERATION | IGNORE_YAW
+    return mask if reversing else mask | IGNORE_YAW_RATE
+
+
+@dataclass(frozen=True)
+class SetpointMask:
+    """Which groups of a SET_POSITION_TARGET_LOCAL_NED are *used* (not ignored)."""
+
+    position: bool
+    velocity: bool
+    acceleration: bool
+    yaw: bool
+    yaw_rate: bool
+
+
+def decode_type_mask(mask: int) -> SetpointMask:
+    """Split a type_mask into used groups; a group counts as used if any of its bits is clear."""
+    return SetpointMask(
+        position=mask & IGNORE_POSITION != IGNORE_POSITION,
+        velocity=mask & IGNORE_VELOCITY != IGNORE_VELOCITY,
+        acceleration=mask & IGNORE_ACCELERATION != IGNORE_ACCELERATION,
+        yaw=not mask & IGNORE_YAW,
+        yaw_rate=not mask & IGNORE_YAW_RATE,
+    )
+
+
+def setpoint_message(
+    target_system: int,
+    target_component: int,
+    time_boot_ms: int,
+    speed: float,
+    *,
+    reversing: bool = True,
+    frame: int = mavlink.MAV_FRAME_BODY_NED,
+) -> mavlink.MAVLink_set_position_target_local_ned_message:
+    """The kinematic command v_d [m/s] along the body x axis (vy = vz = 0, yaw_rate = 0).
+
+    Without ``reversing`` a negative speed would turn the rover around (see
+    :func:`velocity_type_mask`), so it is clipped to 0 instead.
+    """
+    if not math.isfinite(speed):
+        raise ValueError(f"speed must be finite, got {speed!r}")
+    if not reversing:
+        speed = max(speed, 0.0)
+    return mavlink.MAVLink_set_position_target_local_ned_message(
+        time_boot_ms & 0xFFFFFFFF,
+        target_system,
+        target_component,
+        frame,
+        velocity_type_mask(reversing),
+        0.0,
+        0.0,
+        0.0,
+        speed,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+    )
+
+
+def range_m(current_cm: int, min_cm: int, max_cm: int, signal_quality: int = 0) -> float:
+    """A DISTANCE_SENSOR reading in metres, or NaN when the sensor says it is not valid.
+
+    Invalid: ``current_distance`` is UINT16_MAX (unknown) or outside ``[min, max]_distance``,
+    the sensor's own range is empty, or ``signal_quality`` is 1 (invalid).
+    """
+    if signal_quality == SIGNAL_INVALID or current_cm == UNKNOWN_DISTANCE:
+        return math.nan
+    if not 0 <= min_cm < max_cm or not min_cm <= current_cm <= max_cm:
+        return math.nan
+    return current_cm / 100.0
+
+
+def forward_speed(vx: float, vy: float, yaw: float) -> float:
+    """Signed speed along the heading: the NED ground velocity projected on ATTITUDE.yaw.
+
+    NaN when an input is not finite. (VFR_HUD.groundspeed is unsigned: it cannot tell a
+    rover backing up from one driving forward.)
+    """
+    if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(yaw)):
+        return math.nan
+    return vx * math.cos(yaw) + vy * math.sin(yaw)
+
+
+def is_guided(autopilot: int, custom_mode: int) -> bool:
+    """True when an autopilot HEARTBEAT says it takes external set-points.
+
+    ArduPilot: custom_mode == GUIDED (15); PX4: main mode (bits 16..23) == OFFBOARD (6).
+    """
+    if autopilot == mavlink.MAV_AUTOPILOT_PX4:
+        return (custom_mode >> 16) & 0xFF == PX4_MAIN_MODE_OFFBOARD
+    return custom_mode == GUIDED
+
+
+def mode_name(autopilot: int, custom_mode: int) -> str:
+    """Human-readable mode for logs."""
+    if autopilot == mavlink.MAV_AUTOPILOT_PX4:
+        main = (custom_mode >> 16) & 0xFF
+        return "OFFBOARD" if main == PX4_MAIN_MODE_OFFBOARD else f"PX4 main mode {main}"
+    for name, number in ROVER_MODES.items():
+        if number == custom_mode:
+            return name
+    return f"mode {custom_mode}"
+
+
+def parse_mode(text: str) -> int:
+    """A Rover mode given by name (``GUIDED``) or number (``15``)."""
+    key = text.strip().upper()
+    if key in ROVER_MODES:
+        return ROVER_MODES[key]
+    if key.isdigit() and int(key) in ROVER_MODES.values():
+        return int(key)
+    raise ValueError(f"unknown Rover mode {text!r} (known: {', '.join(ROVER_MODES)})")
+
+
+def parse_orientation(text: str) -> int:
+    """A MAV_SENSOR_ORIENTATION by number (``4``) or name (``YAW_180``, ``PITCH_180``)."""
+    names = {
+        number: entry.name
+        for number, entry in mavlink.enums["MAV_SENSOR_ORIENTATION"].items()
+        if not entry.name.endswith("_ENUM_END")
+    }
+    key = text.strip().upper()
+    if key.isdigit() and int(key) in names:
+        return int(key)
+    prefixed = key if key.startswith("MAV_SENSOR_ROTATION_") else f"MAV_SENSOR_ROTATION_{key}"
+    for number, name in names.items():
+        if name == prefixed:
+            return number
+    raise ValueError(f"unknown MAV_SENSOR_ORIENTATION {text!r} (e.g. 0, 4 = YAW_180, 12)")
+
+
+def statustext_message(severity: int, text: str) -> mavlink.MAVLink_statustext_message:
+    """A STATUSTEXT, ASCII, cut to the 50 characters the field holds."""
+    data = text.encode("ascii", "replace")[:STATUSTEXT_LEN]
+    return mavlink.MAVLink_statustext_message(severity, data, 0, 0)
+
+
+def load_signing_key(path: str | Path | None = None, env: str | None = None) -> bytes | None:
+    """The 32-byte MAVLink 2 signing key from a file or an environment variable, else None.
+
+    The text is either 64 hex digits (the key itself) or a passphrase, hashed with SHA-256 as
+    MAVProxy's ``signing setup PASSPHRASE`` and Mission Planner do. Raises ValueError when the
+    named source is missing or empty.
+    """
+    if path is not None:
+        try:
+            text = Path(path).read_text(encoding="utf-8").strip()
+        except OSError as exc:
+            raise ValueError(f"cannot read signing key file {path}: {exc.strerror}") from None
+        where = f"signing key file {path}"
+    elif env is not None:
+        text = os.environ.get(env, "").strip()
+        where = f"environment variable {env}"
+    else:
+        return None
+    if not text:
+        raise ValueError(f"{where} is empty or unset")
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text)
+        except ValueError:
+            pass
+    return hashlib.sha256(text.encode("utf-8")).digest()

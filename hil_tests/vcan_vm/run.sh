@@ -1,0 +1,215 @@
+#!/usr/bin/env bash
+# run.sh - run ONE command inside a throwaway QEMU (TCG) Linux VM that has a
+# real SocketCAN vcan0, with the host's whole filesystem visible (9p), in the
+# caller's working directory; stream its output; exit with its exit code.
+#
+#   bash hil_tests/vcan_vm/run.sh [--timeout SECONDS] [--] COMMAND [ARGS...]
+#
+# COMMAND is exec'ed (arguments preserved verbatim, no re-quoting); for shell
+# syntax use:  run.sh -- sh -c 'candump -L vcan0 > can.log & ...'
+#
+# Exit status: COMMAND's own status; 124 timeout; 125 the VM failed (did not
+# boot, 9p/vcan setup failed, no exit code reported); 127 COMMAND not found;
+# 130/143 interrupted.  See README.md for the knobs (PPC_VM_* variables).
+set -euo pipefail
+
+HERE=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd -P)
+export PPC_VM_CACHE=${PPC_VM_CACHE:-${HOME:-/root}/.cache/ppc-embedded/vcan-vm}
+
+usage() {
+    sed -n '2,14s/^# \{0,1\}//p' "${BASH_SOURCE[0]}"
+}
+msg() { printf 'vcan-vm: %s\n' "$*" >&2; }
+die() { printf 'vcan-vm: ERROR: %s\n' "$1" >&2; exit "${2:-125}"; }
+
+TIMEOUT=${PPC_VM_TIMEOUT:-900}
+while [[ $# -gt 0 ]]; do
+    case $1 in
+        --timeout)   [[ $# -ge 2 ]] || die "--timeout needs a value" 2; TIMEOUT=$2; shift 2 ;;
+        --timeout=*) TIMEOUT=${1#*=}; shift ;;
+        -h|--help)   usage; exit 0 ;;
+        --)          shift; break ;;
+        -*)          die "unknown option $1 (use -- before the command)" 2 ;;
+        *)           break ;;
+    esac
+done
+[[ $# -gt 0 ]] || { usage >&2; exit 2; }
+[[ $TIMEOUT =~ ^[0-9]+$ && $TIMEOUT -gt 0 ]] || die "bad --timeout '$TIMEOUT'" 2
+
+# ------------------------------------------------------------------ setup
+if ! bash "$HERE/setup.sh"; then
+    die "setup failed (see above)"
+fi
+# shellcheck disable=SC1091
+source "$PPC_VM_CACHE/vm.env"
+
+# Host TSC frequency in kHz: the guest's TSC *is* the host's under TCG, so
+# telling the guest its exact rate keeps guest time at wall speed.
+tsc_khz() {
+    local mhz
+    if [[ -n ${PPC_VM_TSC_KHZ:-} ]]; then echo "$PPC_VM_TSC_KHZ"; return; fi
+    mhz=$( { dmesg 2>/dev/null || true; } | sed -n \
+        -e 's/.*tsc: Refined TSC clocksource calibration: \([0-9.]*\) MHz.*/\1/p' \
+        -e 's/.*tsc: Detected \([0-9.]*\) MHz processor.*/\1/p' | tail -n 1)
+    # "cpu MHz" is the TSC rate only where the kernel cannot measure the
+    # actual clock (no aperfmperf, typical of VMs); otherwise let the guest
+    # calibrate against the emulated PIT (good to a few ppm).
+    if [[ -z $mhz ]] && ! grep -qw aperfmperf /proc/cpuinfo 2>/dev/null; then
+        mhz=$(awk -F': *' '/^cpu MHz/ { print $2; exit }' /proc/cpuinfo 2>/dev/null || true)
+    fi
+    [[ -n $mhz ]] && awk -v m="$mhz" 'BEGIN { printf "%d\n", m * 1000 + 0.5 }'
+}
+
+# ---------------------------------------------------------------- the job
+JOBBASE=${TMPDIR:-/tmp}
+[[ $JOBBASE =~ ^/[A-Za-z0-9._/-]*$ && -d $JOBBASE && -w $JOBBASE ]] || JOBBASE=/tmp
+JOB=$(mktemp -d "$JOBBASE/ppc-vcan-vm.XXXXXX")
+TPID=""
+
+# shellcheck disable=SC2317  # invoked through trap
+cleanup() {
+    local qpid="" i
+    trap - EXIT INT TERM HUP
+    if [[ -n $TPID ]] && kill -0 "$TPID" 2>/dev/null; then
+        kill -TERM "$TPID" 2>/dev/null || true
+    fi
+    [[ -r $JOB/qemu.pid ]] && qpid=$(<"$JOB/qemu.pid")
+    if [[ -n $qpid ]] && kill -0 "$qpid" 2>/dev/null; then
+        kill -TERM "$qpid" 2>/dev/null || true
+        for ((i = 0; i < 50; i++)); do
+            kill -0 "$qpid" 2>/dev/null || break
+            sleep 0.1
+        done
+        kill -KILL "$qpid" 2>/dev/null || true
+    fi
+    if [[ -n $TPID ]]; then wait "$TPID" 2>/dev/null || true; fi
+    if [[ ${PPC_VM_KEEP_JOB:-0} == 1 ]]; then
+        msg "job directory kept: $JOB"
+    else
+        rm -rf "$JOB"
+    fi
+}
+trap cleanup EXIT
+trap 'msg "interrupted"; exit 130' INT
+trap 'exit 143' TERM
+trap 'exit 129' HUP
+
+STDOUT_TTY=0
+[[ -t 1 ]] && STDOUT_TTY=1
+
+# Environment of the command: a clean, small one.
+env_lines() {
+    local n
+    local -a names=(PATH HOME USER LOGNAME TZ CI
+        PYTHONDONTWRITEBYTECODE PYTHONUNBUFFERED PYTHONHASHSEED PYTHONPATH
+        PYTHONWARNINGS PYTHONFAULTHANDLER PYTHONIOENCODING VIRTUAL_ENV
+        PYTEST_ADDOPTS NO_COLOR FORCE_COLOR PY_COLORS)
+    # shellcheck disable=SC2206
+    names+=(${PPC_VM_PASS_ENV:-})
+    while IFS= read -r n; do names+=("$n"); done < <(compgen -e | grep '^PPC_' || true)
+    printf 'export PATH=%q\n' "/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin"
+    printf 'export HOME=%q\n' "${HOME:-/root}"
+    printf 'export LANG=C.UTF-8\n'
+    if [[ $STDOUT_TTY == 1 ]]; then
+        printf 'export TERM=%q\n' "${TERM:-linux}"
+    else
+        printf 'export TERM=dumb\n'
+    fi
+    for n in "${names[@]}"; do
+        [[ $n =~ ^[A-Za-z_][A-Za-z0-9_]*$ ]] || continue
+        if [[ -n ${!n+x} ]]; then printf 'export %s=%q\n' "$n" "${!n}"; fi
+    done
+}
+
+# shellcheck disable=SC2016  # single-quoted text is code for the guest
+{
+    printf '#!%s\n' "$BASH"
+    printf '# generated by hil_tests/vcan_vm/run.sh; runs inside the VM (chroot of the host root)\n'
+    printf 'for __v in $(compgen -e); do unset "$__v" 2>/dev/null; done; unset __v\n'
+    env_lines
+    printf 'JOB=%q\n' "$JOB"
+    printf 'set -- '; printf '%q ' "$@"; printf '\n'
+    printf 'cd -- %q || { echo "vcan-vm: cannot cd to %q in the VM" >&2; echo cwd >"$JOB/start-error"; exit 127; }\n' "$PWD" "$PWD"
+    cat <<'EOS'
+exec </dev/null
+if [[ $1 == */* ]]; then
+    [[ -f $1 && -x $1 ]] || { echo "vcan-vm: $1: not an executable file (in the VM)" >&2; echo "$1" >"$JOB/start-error"; exit 127; }
+elif ! type -P -- "$1" >/dev/null; then
+    echo "vcan-vm: $1: command not found (in the VM; PATH=$PATH)" >&2; echo "$1" >"$JOB/start-error"; exit 127
+fi
+unset JOB
+exec "$@"
+EOS
+} >"$JOB/cmd.sh"
+chmod 755 "$JOB/cmd.sh"
+
+if [[ $STDOUT_TTY == 1 ]]; then   # same terminal size as ours
+    { size=$(stty size <&3 2>/dev/null) || true; } 3<&1
+    read -r rows cols <<<"${size:-0 0}" || true
+    if [[ ${rows:-0} -gt 0 && ${cols:-0} -gt 0 ]]; then echo "rows $rows cols $cols" >"$JOB/stty"; fi
+fi
+
+# ------------------------------------------------------------------- qemu
+KHZ=$(tsc_khz || true)
+APPEND="console=ttyS0 panic=-1 ppc.job=$JOB"
+if [[ ${PPC_VM_DEBUG:-0} == 1 ]]; then
+    APPEND+=" loglevel=7 ppc.debug=1"
+else
+    APPEND+=" quiet loglevel=1"
+fi
+APPEND+=" clocksource=tsc tsc=reliable"
+if [[ -n $KHZ && $KHZ -gt 0 ]]; then
+    APPEND+=" tsc_early_khz=$KHZ"
+elif [[ ${PPC_VM_DEBUG:-0} == 1 ]]; then
+    msg "host TSC rate unknown (PPC_VM_TSC_KHZ unset); the guest calibrates it"
+fi
+APPEND+=" cryptomgr.notests mitigations=off random.trust_cpu=on i8042.noaux i8042.nokbd"
+APPEND+=" ppc.cache=${PPC_VM_9P_CACHE:-loose} ppc.msize=${PPC_VM_MSIZE:-512000}"
+[[ -n ${PPC_VM_CLOCKFUDGE:-} ]] && APPEND+=" ppc.clockfudge=$PPC_VM_CLOCKFUDGE"
+
+SECMODEL=passthrough
+[[ $(id -u) == 0 ]] || SECMODEL=none   # non-root qemu cannot chown
+
+QEMU=${PPC_VM_QEMU:-qemu-system-x86_64}
+# shellcheck disable=SC2054  # commas are qemu syntax
+QARGS=(
+    -accel tcg -machine pc -cpu max
+    -smp "${PPC_VM_SMP:-2}" -m "${PPC_VM_MEM:-2048}"
+    -nodefaults -no-user-config -display none -serial stdio -no-reboot -nic none
+    -kernel "$VM_KERNEL" -initrd "$VM_INITRD" -append "$APPEND"
+    -fsdev "local,id=hostroot,path=/,security_model=$SECMODEL,multidevs=remap"
+    -device virtio-9p-pci,fsdev=hostroot,mount_tag=hostroot
+    -fsdev "local,id=job,path=$JOB,security_model=$SECMODEL"
+    -device virtio-9p-pci,fsdev=job,mount_tag=job
+    -pidfile "$JOB/qemu.pid"
+)
+# shellcheck disable=SC2206
+QARGS+=(${PPC_VM_QEMU_ARGS:-})
+
+[[ ${PPC_VM_DEBUG:-0} == 1 ]] && msg "$QEMU ${QARGS[*]}"
+# timeout(1) enforces the deadline even if this script is SIGKILLed; the
+# EXIT trap handles Ctrl-C / TERM.  qemu's stdin is /dev/null so it never
+# touches the terminal; the guest console goes straight to our stdout.
+timeout -k 10 "$TIMEOUT" "$QEMU" "${QARGS[@]}" </dev/null &
+TPID=$!
+set +e
+wait "$TPID"
+QRC=$?
+set -e
+TPID=""
+
+if [[ $QRC == 124 ]]; then
+    die "timed out after ${TIMEOUT}s (command killed with the VM)" 124
+fi
+if [[ -r $JOB/rc ]]; then
+    RC=$(<"$JOB/rc")
+    [[ $RC =~ ^[0-9]+$ ]] || die "VM reported a bad exit code '$RC'"
+    if [[ -r $JOB/start-error ]]; then
+        msg "ERROR: could not start the command in the VM ($(<"$JOB/start-error"))"
+    fi
+    exit "$RC"
+fi
+if [[ -r $JOB/guest-error ]]; then
+    die "VM setup failed: $(<"$JOB/guest-error")"
+fi
+die "VM exited (qemu status $QRC) without reporting an exit code; rerun with PPC_VM_DEBUG=1"

@@ -1,0 +1,177 @@
+"""Pure rules of the MAVLink bridge: DISTANCE_SENSOR, signed speed, type_mask, modes, keys."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from bridges.mavlink import protocol as p
+
+uint16 = st.integers(0, 65535)
+finite = st.floats(-1e3, 1e3, allow_nan=False)
+
+
+# --- DISTANCE_SENSOR -------------------------------------------------------------------------
+def test_range_in_metres():
+    assert p.range_m(20, 5, 65) == pytest.approx(0.20)
+    assert p.range_m(5, 5, 65) == pytest.approx(0.05)
+    assert p.range_m(65, 5, 65) == pytest.approx(0.65)
+
+
+@pytest.mark.parametrize(
+    ("current", "low", "high", "quality"),
+    [
+        (4, 5, 65, 0),  # below min_distance
+        (66, 5, 65, 0),  # above max_distance
+        (65535, 5, 65535, 0),  # UINT16_MAX: unknown
+        (20, 65, 5, 0),  # the sensor's own range is empty
+        (20, 5, 65, 1),  # signal_quality 1: invalid
+    ],
+)
+def test_range_invalid_is_nan(current, low, high, quality):
+    assert math.isnan(p.range_m(current, low, high, quality))
+
+
+@given(uint16, uint16, uint16, st.integers(0, 100))
+def test_range_is_nan_or_inside_the_sensor_range(current, low, high, quality):
+    value = p.range_m(current, low, high, quality)
+    if math.isnan(value):
+        assert not (low <= current <= high and low < high) or current == 65535 or quality == 1
+    else:
+        assert low / 100 <= value <= high / 100
+        assert value == current / 100
+
+
+# --- signed speed --------------------------------------------------------------------------------
+def test_forward_speed_sign_follows_heading():
+    assert p.forward_speed(0.3, 0.0, 0.0) == pytest.approx(0.3)
+    assert p.forward_speed(-0.3, 0.0, 0.0) == pytest.approx(-0.3)  # backing up, facing north
+    assert p.forward_speed(0.3, 0.0, math.pi) == pytest.approx(-0.3)  # facing south
+    assert p.forward_speed(0.0, 0.2, math.pi / 2) == pytest.approx(0.2)  # facing east
+
+
+@given(finite, finite, st.floats(-10, 10, allow_nan=False))
+def test_forward_speed_bounded_by_ground_speed(vx, vy, yaw):
+    assert abs(p.forward_speed(vx, vy, yaw)) <= math.hypot(vx, vy) * (1 + 1e-9) + 1e-12
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_forward_speed_nan_on_non_finite(bad):
+    assert math.isnan(p.forward_speed(bad, 0.0, 0.0))
+    assert math.isnan(p.forward_speed(0.1, 0.0, bad))
+
+
+# --- type_mask and set-point ---------------------------------------------------------------------
+def test_type_mask_values():
+    # position (1|2|4), acceleration (64|128|256) and yaw (1024) ignored; yaw_rate used
+    assert p.velocity_type_mask(reversing=True) == 0b0000_0101_1100_0111 == 1479
+    assert p.velocity_type_mask(reversing=False) == 1479 | 2048 == 3527
+
+
+@pytest.mark.parametrize("reversing", [True, False])
+def test_type_mask_uses_velocity_only(reversing):
+    used = p.decode_type_mask(p.velocity_type_mask(reversing))
+    assert used.velocity and not used.position and not used.acceleration and not used.yaw
+    assert used.yaw_rate is reversing
+
+
+@given(st.integers(0, 0xFFFF))
+def test_decode_type_mask_groups(mask):
+    used = p.decode_type_mask(mask)
+    assert used.position == (mask & 0b111 != 0b111)
+    assert used.velocity == (mask & 0b111000 != 0b111000)
+    assert used.acceleration == (mask & 0b111000000 != 0b111000000)
+    assert used.yaw == (not mask & 1024)
+    assert used.yaw_rate == (not mask & 2048)
+
+
+def _roundtrip(msg):
+    data = msg.pack(mavlink.MAVLink(None, 1, 191))
+    return mavlink.MAVLink(None).parse_char(data)
+
+
+@given(st.floats(-0.5, 0.5, allow_nan=False), st.integers(0, 2**32 - 1))
+def test_setpoint_roundtrip(speed, ms):
+    msg = _roundtrip(p.setpoint_message(3, 1, ms, speed))
+    assert msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+    assert (msg.target_system, msg.target_component, msg.time_boot_ms) == (3, 1, ms)
+    assert msg.coordinate_frame == mavlink.MAV_FRAME_BODY_NED
+    assert msg.type_mask == 1479
+    assert msg.vx == pytest.approx(speed, abs=1e-6)
+    assert (msg.vy, msg.vz, msg.yaw_rate) == (0.0, 0.0, 0.0)
+
+
+def test_setpoint_without_reversing_never_goes_negative():
+    msg = _roundtrip(p.setpoint_message(1, 1, 0, -0.2, reversing=False))
+    assert msg.vx == 0.0 and msg.type_mask == 3527
+
+
+def test_setpoint_frame_and_non_finite():
+    msg = p.setpoint_message(1, 1, 0, 0.1, frame=mavlink.MAV_FRAME_BODY_OFFSET_NED)
+    assert msg.coordinate_frame == mavlink.MAV_FRAME_BODY_OFFSET_NED
+    with pytest.raises(ValueError, match="finite"):
+        p.setpoint_message(1, 1, 0, math.nan)
+
+
+# --- modes, orientations, text ------------------------------------------------------------------
+def test_is_guided():
+    ardupilot, px4 = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, mavlink.MAV_AUTOPILOT_PX4
+    assert p.is_guided(ardupilot, 15)
+    assert not p.is_guided(ardupilot, 4)
+    assert p.is_guided(px4, 6 << 16)
+    assert not p.is_guided(px4, 15)
+    assert p.mode_name(ardupilot, 4) == "HOLD"
+    assert p.mode_name(px4, 6 << 16) == "OFFBOARD"
+
+
+def test_parse_mode():
+    assert p.parse_mode("guided") == 15
+    assert p.parse_mode("4") == 4
+    with pytest.raises(ValueError, match="unknown Rover mode"):
+        p.parse_mode("LAND")
+
+
+def test_parse_orientation():
+    assert p.parse_orientation("YAW_180") == 4
+    assert p.parse_orientation("pitch_180") == 12
+    assert p.parse_orientation("MAV_SENSOR_ROTATION_NONE") == 0
+    assert p.parse_orientation("25") == 25
+    for bad in ("SIDEWAYS", "999"):
+        with pytest.raises(ValueError, match="MAV_SENSOR_ORIENTATION"):
+            p.parse_orientation(bad)
+
+
+@given(st.text(max_size=200))
+def test_statustext_fits_the_field(text):
+    msg = p.statustext_message(mavlink.MAV_SEVERITY_WARNING, text)
+    assert len(msg.text) <= 50
+    assert _roundtrip(msg).get_type() == "STATUSTEXT"
+
+
+# --- signing keys -----------------------------------------------------------------------------
+def test_signing_key_hex_passphrase_env(tmp_path, monkeypatch):
+    hex_file = tmp_path / "key.hex"
+    hex_file.write_text("ab" * 32 + "\n")
+    assert p.load_signing_key(hex_file) == bytes([0xAB] * 32)
+    phrase = tmp_path / "phrase"
+    phrase.write_text("correct horse\n")
+    assert p.load_signing_key(phrase) == hashlib.sha256(b"correct horse").digest()
+    monkeypatch.setenv("PPC_KEY", "correct horse")
+    assert p.load_signing_key(env="PPC_KEY") == hashlib.sha256(b"correct horse").digest()
+    assert p.load_signing_key() is None
+
+
+def test_signing_key_missing_or_empty(tmp_path, monkeypatch):
+    with pytest.raises(ValueError, match="cannot read"):
+        p.load_signing_key(tmp_path / "absent")
+    (tmp_path / "empty").write_text("  \n")
+    with pytest.raises(ValueError, match="empty"):
+        p.load_signing_key(tmp_path / "empty")
+    monkeypatch.delenv("PPC_NO_KEY", raising=False)
+    with pytest.raises(ValueError, match="unset"):
+        p.load_signing_key(env="PPC_NO_KEY")
