@@ -12,6 +12,7 @@
   (the time base for :class:`Freshness`).
 * :class:`Shutdown`: a stop event set by SIGINT/SIGTERM or by a caller, and an ordered list of
   clean-up callbacks run once in reverse order of registration.
+* :func:`startup_check`: ``ppc check`` before a node starts; refuse (default) or warn.
 
 Nothing here knows about CAN or MAVLink; everything is injectable (clock, sleep) for tests.
 """
@@ -28,6 +29,7 @@ from types import FrameType
 from typing import Protocol
 
 __all__ = [
+    "CHECK_POLICIES",
     "Driver",
     "Freshness",
     "LockStepDriver",
@@ -35,6 +37,8 @@ __all__ = [
     "Shutdown",
     "TickHandler",
     "Ticker",
+    "add_check_arguments",
+    "startup_check",
 ]
 
 TickHandler = Callable[[int, float], None]
@@ -325,3 +329,50 @@ class Shutdown:
                 first = first or exc
         if first is not None:
             raise first
+
+
+CHECK_POLICIES = ("refuse", "warn")
+
+
+def add_check_arguments(parser) -> None:
+    """The start-up check options shared by the nodes (see :func:`startup_check`)."""
+    parser.add_argument(
+        "--check",
+        choices=CHECK_POLICIES,
+        default="refuse",
+        help="what to do when `ppc check` says the config is not implementable (default refuse)",
+    )
+    parser.add_argument(
+        "--check-simulate",
+        action="store_true",
+        help="also simulate at the tick rate before starting (as `ppc check`; slow on a Pi)",
+    )
+
+
+def startup_check(config, policy: str = "refuse", simulate: bool = False, log=None) -> bool:
+    """Run ``ppc check`` on ``config`` before a node starts; False means: do not start.
+
+    By default only the loop-gain estimate runs (instant); ``simulate`` adds one simulated draw
+    at the configured rate. Every reason is logged; ``policy="warn"`` starts anyway.
+    """
+    import logging
+
+    from ppc_embedded.sim.check import check_config
+
+    log = log or logging.getLogger(__name__)
+    report = check_config(config, seeds=1, simulate=simulate)
+    for warning in report.warnings:
+        log.warning("check: %s", warning)
+    if report.ok:
+        log.info("check: %s is implementable at %g Hz", config.source, config.rate_hz)
+        return True
+    for reason in report.reasons:
+        log.error("check: %s", reason)
+    if policy == "warn":
+        log.warning("check failed; starting anyway (--check warn)")
+        return True
+    log.error(
+        "check failed: refusing to start (`ppc check %s` explains; --check warn overrides)",
+        config.source,
+    )
+    return False

@@ -40,7 +40,14 @@ from bridges.can.codec import (
     RearRange,
     Speed,
 )
-from bridges.runtime import Freshness, LockStepDriver, RealTimeDriver, Shutdown
+from bridges.runtime import (
+    Freshness,
+    LockStepDriver,
+    RealTimeDriver,
+    Shutdown,
+    add_check_arguments,
+    startup_check,
+)
 from ppc_embedded import PlatoonConfig, Status, load_config
 
 __all__ = ["CanNode", "add_arguments", "run"]
@@ -245,6 +252,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--duration", type=float, default=None, help="stop after this many seconds (default: run)"
     )
+    add_check_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -254,6 +262,8 @@ def run(args: argparse.Namespace) -> int:
     if not 1 <= args.vehicle <= config.vehicles:
         log.error("--vehicle must be in 1..%d", config.vehicles)
         return 2
+    if not startup_check(config, args.check, args.check_simulate, log):
+        return 3
     shutdown = Shutdown()
     shutdown.install_signals()
     bus = open_bus(args.interface, args.channel, **bus_kwargs(args))

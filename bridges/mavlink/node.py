@@ -50,7 +50,14 @@ from bridges.mavlink.protocol import (
     setpoint_message,
     statustext_message,
 )
-from bridges.runtime import Freshness, LockStepDriver, RealTimeDriver, Shutdown
+from bridges.runtime import (
+    Freshness,
+    LockStepDriver,
+    RealTimeDriver,
+    Shutdown,
+    add_check_arguments,
+    startup_check,
+)
 from ppc_embedded import PlatoonConfig, Status, load_config
 from ppc_embedded.config import ConfigError
 
@@ -494,6 +501,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.description = "PPC controller of one follower on a MAVLink rover (ArduPilot or PX4)."
     parser.add_argument("--config", required=True, help="platoon YAML (mode: kinematic)")
     parser.add_argument("--vehicle", type=int, required=True, help="follower index i = 1..N")
+    add_check_arguments(parser)
     parser.add_argument(
         "--url",
         required=True,
@@ -562,6 +570,8 @@ def run(args: argparse.Namespace) -> int:
         config.controller(args.vehicle)
     except IndexError as exc:
         raise ConfigError(f"--vehicle: {exc}") from None
+    if not startup_check(config, args.check, args.check_simulate, log):
+        return 3
     shutdown = Shutdown()
     shutdown.install_signals()
     writer = None

@@ -10,8 +10,9 @@ Two pieces of evidence, and a verdict with its reasons:
    section's ranges). The local gain there is ``g = kp d(funnel_term)/de`` (times 4 for BD, the
    largest eigenvalue of ``S S^T``) and ``kv d(funnel_term)/de / m_min``; a sampled first-order
    loop ``e_{k+1} = (1 - g T) e_k`` is stable for ``g T < 2`` and does not overshoot for
-   ``g T <= 1``, so the estimate is ``rate >= g``. In kinematic mode the position loop must also
-   be slower than the vehicle's speed response (``g * motor_lag <= 0.5``).
+   ``g T <= 1``, so the estimate is ``rate >= g``. In kinematic mode the position loop and the
+   vehicle's first-order speed response form a second-order loop damped at
+   ``zeta = 1 / (2 sqrt(g motor_lag))``; below 0.7 the check warns (overshoot).
 2. **Simulation at the configured rate** over ``--seeds`` vehicle draws with the configured sensor
    model: funnels held with at least ``--margin`` of their width to spare, the peak ``abs(u)``
    or ``abs(v)`` against ``limits.output``.
@@ -62,7 +63,8 @@ class CheckReport:
     loops: list[LoopEstimate]
     required_rate: float
     simulated: list[dict] = field(default_factory=list)
-    reasons: list[str] = field(default_factory=list)
+    reasons: list[str] = field(default_factory=list)  # why not: any one makes the verdict NO
+    warnings: list[str] = field(default_factory=list)  # worth knowing, not a NO
 
     @property
     def ok(self) -> bool:
@@ -77,6 +79,7 @@ class CheckReport:
             "loops": [dataclasses.asdict(loop) for loop in self.loops],
             "simulated": self.simulated,
             "reasons": self.reasons,
+            "warnings": self.warnings,
         }
 
     def format(self) -> str:
@@ -96,10 +99,12 @@ class CheckReport:
                     if run["first_violation"] is None
                     else f", first lost at {run['first_violation']:.3f} s"
                 )
-                + f", peak |output| {run['peak']:.4g}"
+                + f", peak |output| {run['peak']:.4g} (saturated "
+                f"{100 * run['saturated']:.2f}% of ticks)"
             )
         lines.append("verdict: " + ("OK" if self.ok else "NO"))
         lines += [f"  - {reason}" for reason in self.reasons]
+        lines += [f"  note: {warning}" for warning in self.warnings]
         return "\n".join(lines)
 
 
@@ -151,8 +156,8 @@ def required_force(spec: SimulationSpec, v_top: float, a_top: float) -> float:
 def estimate_loops(
     config: PlatoonConfig, spec: SimulationSpec | None = None
 ) -> tuple[list[LoopEstimate], list[str]]:
-    """The local loop gains at the steady operating point, the rates they need, and design
-    problems that no tick rate fixes."""
+    """The local loop gains at the steady operating point, the rates they need, and notes on the
+    design that no tick rate changes (warnings, not a NO)."""
     spec = spec or simulation_spec(config)
     v_top, a_top = leader_envelope(spec)
     inside = 1.0 - config.guards.funnel_clamp
@@ -184,10 +189,12 @@ def estimate_loops(
     position_gain = position.gain
     if config.mode == "kinematic":
         lag = spec.vehicle.motor_lag
-        if position_gain * lag > 0.5:
+        damping = 1.0 / (2.0 * math.sqrt(position_gain * lag))
+        if damping < 0.7:
             problems.append(
-                f"the position loop ({position_gain:.3g} 1/s) is too fast for the vehicles' "
-                f"speed response (motor_lag {lag:g} s): keep gain * motor_lag <= 0.5"
+                f"the position loop ({position_gain:.3g} 1/s) against the vehicles' speed "
+                f"response (motor_lag {lag:g} s) is damped at zeta = {damping:.2f} (< 0.7: "
+                "overshoot; zeta = 1 / (2 sqrt(gain * motor_lag)))"
             )
         return loops, problems
     vehicle = spec.vehicle
@@ -231,6 +238,7 @@ def simulate_seed(job: tuple) -> dict:
         "margin": float(m.position_margin.min()),
         "first_violation": None if first is None else float(first),
         "peak": float(m.max_abs_output.max()),
+        "saturated": float(m.saturated_fraction.max()),
         "min_gap": float(m.min_gap.min()),
         "max_gap": float(m.max_gap.max()),
     }
@@ -251,7 +259,7 @@ def check_config(
         spec = dataclasses.replace(spec, duration=duration)
     loops, problems = estimate_loops(config, spec)
     required = max(loop.required_rate for loop in loops)
-    report = CheckReport(config.source, config.rate_hz, loops, required, reasons=problems)
+    report = CheckReport(config.source, config.rate_hz, loops, required, warnings=problems)
     for loop in loops:
         if loop.required_rate > config.rate_hz:
             report.reasons.append(
@@ -279,13 +287,19 @@ def check_config(
             if run["min_gap"] <= config.collision_gap or run["max_gap"] >= config.connectivity_gap:
                 report.reasons.append(f"seed {run['seed']}: gap limits violated")
         peak = max((run["peak"] for run in report.simulated), default=0.0)
-        if math.isfinite(config.output_limit) and peak >= config.output_limit * (1 - 1e-9):
-            report.reasons.append(
-                f"output saturates at limits.output = {config.output_limit:g} {config.unit} "
-                "(the prescribed performance is then not guaranteed)"
+        saturated = max((run["saturated"] for run in report.simulated), default=0.0)
+        if saturated > 0:
+            note = (
+                f"the output reaches limits.output = {config.output_limit:g} {config.unit} on "
+                f"up to {100 * saturated:.2f}% of the ticks; while it does, the prescribed "
+                "performance is not guaranteed (Status.SATURATED)"
             )
-        elif not math.isfinite(config.output_limit):
-            report.reasons.append(
+            held = all(run["held"] for run in report.simulated)
+            (report.warnings if held else report.reasons).append(
+                note + ("" if held else ", and the funnel was lost")
+            )
+        if not math.isfinite(config.output_limit):
+            report.warnings.append(
                 f"no actuator limit configured (limits.output); the peak asked for is "
                 f"{peak:.4g} {config.unit}"
             )

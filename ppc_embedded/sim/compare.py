@@ -74,8 +74,8 @@ def run_case(case: tuple) -> dict:
     source, method, architecture, n, rate, duration, t_s, seed, gains = case
     config = comparison_config(load_config(source), n, architecture, rate, duration, seed)
     factory = None
+    kp, kv = gains or (LINEAR_GAINS if method == "linear" else PAPER_GAINS)[architecture]
     if method == "linear":
-        kp, kv = gains or LINEAR_GAINS[architecture]
 
         def factory(cfg, plant):
             return LinearBaseline(cfg, plant, kp, kv, seed=seed)
@@ -95,8 +95,8 @@ def run_case(case: tuple) -> dict:
         ),
         "max_abs_u": float(m.max_abs_output.max()),
         "rho_inf": config.funnels[0].rho_inf,
-        "gains": gains
-        or (LINEAR_GAINS[architecture] if method == "linear" else PAPER_GAINS[architecture]),
+        "kp": kp,
+        "kv": kv,
         "wall_s": time.perf_counter() - started,
     }
 
@@ -221,7 +221,7 @@ def tune_baseline(args: argparse.Namespace) -> int:
         ok = [r for r in rows if r["gaps_within_limits"] and r["max_abs_u"] <= 30e3] or rows
         best = min(ok, key=lambda r: r["E_ts"] + r["E_ss"])
         print(
-            f"{arch.upper()}: best kp={best['gains'][0]:g}, kv={best['gains'][1]:g} "
+            f"{arch.upper()}: best kp={best['kp']:g}, kv={best['kv']:g} "
             f"(E_ts={best['E_ts']:.4g}, E_ss={best['E_ss']:.4g}); "
             f"{len(ok)}/{len(rows)} grid points kept the gaps within limits"
         )

@@ -29,6 +29,7 @@ from ppc_embedded.sim.scenario import SimulationSpec, simulation_spec
 __all__ = ["Metrics", "SimulationResult", "simulate"]
 
 FUNNEL = int(Status.FUNNEL_VIOLATION)
+SATURATED = int(Status.SATURATED)
 
 
 @dataclass
@@ -43,6 +44,7 @@ class Metrics:
     max_abs_output: np.ndarray
     max_output_time: np.ndarray
     flags: np.ndarray  # OR of every tick's status flags
+    saturated_fraction: np.ndarray  # share of ticks with the output at its limit
     e_ts: float  # eq. (metric)
     e_ss: float  # eq. (metric2)
     t_s: float
@@ -108,6 +110,8 @@ class _Tracker:
         self.max_out = np.zeros(n)
         self.max_out_t = np.zeros(n)
         self.flags = np.zeros(n, dtype=np.int64)
+        self.saturated_ticks = np.zeros(n)
+        self.ticks = 0
         self.e_ts = 0.0
         self.e_ss = 0.0
         self.n = n
@@ -134,6 +138,8 @@ class _Tracker:
         self.max_out[bigger] = peak[bigger]
         self.max_out_t[bigger] = t[at[bigger]]
         self.flags |= np.bitwise_or.reduce(flags, axis=0)
+        self.saturated_ticks += ((flags & SATURATED) != 0).sum(axis=0)
+        self.ticks += len(t)
         e = p[:, :1] - p[:, 1:] - self.offsets  # e_{p0,i}
         de = v[:, :1] - v[:, 1:]
         energy = ((e * e).sum(axis=1) + (de * de).sum(axis=1)) * (dt / self.n)
@@ -151,6 +157,7 @@ class _Tracker:
             max_abs_output=self.max_out,
             max_output_time=self.max_out_t,
             flags=self.flags,
+            saturated_fraction=self.saturated_ticks / max(1, self.ticks),
             e_ts=self.e_ts,
             e_ss=self.e_ss,
             t_s=self.t_s,

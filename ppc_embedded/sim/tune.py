@@ -4,11 +4,12 @@ The documented search:
 
 1. **Design rules** (the loop-gain model of :mod:`ppc_embedded.sim.check`). For a candidate
    steady-state bound ``rho_inf``: ``kp`` puts the steady operating point (the leader's top speed,
-   times N for BD's first follower) at ``OPERATING`` = 50% of the funnel; in dynamic mode ``c``
+   times N for BD's first follower) at ``Rules.operating`` of the funnel; in dynamic mode ``c``
    (the velocity funnel's floor) and ``kv`` put the force for top speed, top acceleration and the
-   largest disturbance of the heaviest vehicle at 50% of the velocity funnel, with ``c`` the
-   smallest value whose loop gain stays within ``VELOCITY_SHARE`` of the tick rate. The position
-   loop must stay within ``POSITION_SHARE`` of the rate and below half of the velocity loop
+   largest disturbance of the heaviest vehicle at ``Rules.velocity_operating`` of the velocity
+   funnel, with ``c`` the smallest value whose loop gain stays within ``Rules.velocity_share`` of
+   the tick rate. The position loop should stay within ``Rules.position_share`` of the rate and
+   below half of the velocity loop (a rule the simulation may overrule)
    (kinematic: ``gain * motor_lag <= 0.5``). The smallest ``rho_inf`` meeting these rules is
    found by bisection. Three sets of shares (``RULE_LEVELS``, from aggressive to conservative)
    are tried and the passing design with the smallest ``rho_inf`` wins.
@@ -45,13 +46,18 @@ __all__ = ["Candidate", "add_arguments", "design", "run", "tune"]
 
 @dataclasses.dataclass(frozen=True)
 class Rules:
-    operating: float = 0.5  # steady operating point as a fraction of the funnel edge
+    operating: float = 0.5  # position stage: steady operating point / funnel edge
     position_share: float = 0.5  # position loop gain <= this * rate
     velocity_share: float = 0.5  # velocity loop gain <= this * rate
+    velocity_operating: float = 0.5  # velocity stage: worst-case force at this / funnel edge
 
 
 # tried in this order; the one that passes with the smallest rho_inf wins
-RULE_LEVELS = (Rules(0.5, 0.5, 0.5), Rules(0.5, 0.25, 0.25), Rules(0.4, 0.12, 0.12))
+RULE_LEVELS = (
+    Rules(0.5, 0.5, 0.5, 0.3),
+    Rules(0.5, 0.5, 0.5, 0.5),
+    Rules(0.5, 0.25, 0.25, 0.3),
+)
 
 
 @dataclasses.dataclass
@@ -121,8 +127,9 @@ def design(
         return candidate
 
     def velocity_gain(c: float) -> tuple[float, float]:
-        kv = force / funnel_term(rules.operating, c, 1.0, 1.0)
-        return kv, kv * funnel_slope(rules.operating, c, 1.0, 1.0) / vehicle.mass[0]
+        x = rules.velocity_operating
+        kv = force / funnel_term(x, c, 1.0, 1.0)
+        return kv, kv * funnel_slope(x, c, 1.0, 1.0) / vehicle.mass[0]
 
     low, high = 1e-3, 1e3  # velocity loop gain falls as 1/c: bisect on log c
     if velocity_gain(high)[1] > rules.velocity_share * rate:
@@ -170,9 +177,9 @@ def _evidence(config, seeds, jobs) -> list[dict]:
 
 
 def _passes(config, runs, margin) -> bool:
+    """Funnels held with the margin (with the actuator limit applied), gaps within limits."""
     return all(
-        r["peak"] < config.output_limit * (1 - 1e-9)
-        and r["held"]
+        r["held"]
         and r["margin"] >= margin
         and r["min_gap"] > config.collision_gap
         and r["max_gap"] < config.connectivity_gap
@@ -221,7 +228,7 @@ def _search(config, rate, rules, limit, margin, seeds, refine, jobs, log):
         runs = _evidence(tuned, seeds, jobs)
         ok = _passes(tuned, runs, margin)
         log(
-            f"  rho_inf = {rho:.4g} m: {'pass' if ok else 'fail'} (closest "
+            f"  {rules}: rho_inf = {rho:.4g} m: {'pass' if ok else 'fail'} (closest "
             f"{min(r['margin'] for r in runs):.3f}, peak {max(r['peak'] for r in runs):.4g})"
         )
         return trial, (tuned if ok else None), runs
@@ -270,9 +277,10 @@ def write_tuned(
         header.append(
             f"#   seed {run['seed']}: funnels {'held' if run['held'] else 'LOST'}, closest "
             f"{100 * run['margin']:.1f}% of the width from an edge, peak |output| "
-            f"{run['peak']:.4g} {config.unit}, gaps {run['min_gap']:.4g}..{run['max_gap']:.4g} m"
+            f"{run['peak']:.4g} {config.unit} (at the limit on {100 * run['saturated']:.2f}% of "
+            f"ticks), gaps {run['min_gap']:.4g}..{run['max_gap']:.4g} m"
         )
-    body = yaml.safe_dump(raw, sort_keys=False, default_flow_style=None)
+    body = yaml.safe_dump(raw, sort_keys=False, default_flow_style=False)
     path.write_text("\n".join(header) + "\n" + body)
 
 
