@@ -19,7 +19,7 @@ from bridges.mavlink.plant import MavlinkRoverPlant
 from ppc_embedded import PlatoonConfig
 
 HERE = Path(__file__).resolve().parent
-HIL_CONFIG = HERE / "ir_robots_hil.yaml"
+HIL_CONFIG = HERE.parents[1] / "config" / "ir_robots_50hz.yaml"  # made by `ppc tune`
 GUIDED = 15
 
 

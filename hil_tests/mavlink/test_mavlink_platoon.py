@@ -1,10 +1,9 @@
 """The paper's robot experiment (Section VI) over MAVLink: 4 rovers, emulated ArduPilot GUIDED.
 
-Config: ``ir_robots_hil.yaml`` beside this file, i.e. ``config/ir_robots.yaml`` (Delta* = 0.2 m,
-Delta_col = 0.05 m, Delta_con = 0.65 m, rho_p = 0.78 exp(-0.5 t) + 0.22, 50 Hz) with
-kp = 0.01 instead of the paper's 0.001, which is poor at 50 Hz with sensor noise (the tuned
-robot config of the tuning issue will replace it), and a simulation section: leader at
-0.3 m/s, infrared sensors 5-65 cm with 2 mm noise, 2 % dropouts and DISTANCE_SENSOR's 1 cm
+Config: ``config/ir_robots_50hz.yaml``, the robot experiment (Delta* = 0.2 m, Delta_col =
+0.05 m, Delta_con = 0.65 m, 50 Hz, |v| <= 0.5 m/s) tuned by ``ppc tune`` for 1 cm sensor noise
+(kp about 0.01 and a wider steady-state bound than the paper's kp = 0.001, which is poor at
+50 Hz with noise): leader at 0.3 m/s, infrared sensors 5-65 cm, and DISTANCE_SENSOR's 1 cm
 resolution. The long scenarios run lock-step (deterministic, load-independent).
 """
 

@@ -1,0 +1,74 @@
+"""Decode a ``candump -L`` capture of a HIL run with the DBC and check what it must contain.
+
+    python hil_tests/can/decode_capture.py CAPTURE.log [--expect-fault-flags]
+
+Every frame goes through :class:`bridges.can.codec.Codec` (checksum, counter, value checks).
+Exit status 0 when: sync, range, command, status and heartbeat frames were decoded; at most
+``MAX_REJECTED`` of the frames were rejected (the garbage test injects some on purpose); and,
+with ``--expect-fault-flags``, the status frames report both INPUT_HELD and INPUT_TIMEOUT (the
+sensor drop-out test). Used by CI on the capture of the run on a real vcan0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import sys
+from pathlib import Path
+
+import can
+
+from bridges.can.codec import Codec, Command, ControllerStatus, FrontRange, Heartbeat, PlantSync
+from ppc_embedded import Status
+
+MAX_REJECTED = 0.05
+REQUIRED = (PlantSync, FrontRange, Command, ControllerStatus, Heartbeat)  # Speed: dynamic only
+
+
+def decode(path: str | Path) -> tuple[collections.Counter, Codec, int]:
+    """(decoded frames per type name, the codec with its error counts, OR of all status flags)."""
+    codec = Codec()
+    decoded: collections.Counter[str] = collections.Counter()
+    flags = 0
+    for message in can.CanutilsLogReader(str(path)):
+        frame = codec.decode(message)
+        if frame is None:
+            continue
+        decoded[type(frame).__name__] += 1
+        if isinstance(frame, ControllerStatus):
+            flags |= frame.flags
+    return decoded, codec, flags
+
+
+def problems(decoded, codec: Codec, flags: int, expect_fault_flags: bool) -> list[str]:
+    found = []
+    for cls in REQUIRED:
+        if decoded[cls.__name__] == 0:
+            found.append(f"no valid {cls.__name__} frame in the capture")
+    total = sum(decoded.values()) + codec.rejected
+    if total and codec.rejected / total > MAX_REJECTED:
+        found.append(f"{codec.rejected} of {total} frames rejected: {dict(codec.errors)}")
+    wanted = Status.INPUT_HELD | Status.INPUT_TIMEOUT
+    if expect_fault_flags and (flags & wanted) != wanted:
+        found.append(f"status frames never reported {wanted!r} (saw {Status(flags)!r})")
+    return found
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("capture")
+    parser.add_argument("--expect-fault-flags", action="store_true")
+    args = parser.parse_args(argv)
+    decoded, codec, flags = decode(args.capture)
+    print(
+        f"{args.capture}: decoded {dict(decoded)}, rejected {dict(codec.errors)}, "
+        f"status flags seen {Status(flags)!r}"
+    )
+    found = problems(decoded, codec, flags, args.expect_fault_flags)
+    for problem in found:
+        print(f"FAIL: {problem}", file=sys.stderr)
+    return 1 if found else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
