@@ -25,6 +25,7 @@ COMMANDS = {
     "compare": ("ppc_embedded.sim.compare", "E_ts / E_ss vs N: PPC-PF, PPC-BD, linear baselines"),
     "check": ("ppc_embedded.sim.check", "is a config implementable at its tick rate?"),
     "tune": ("ppc_embedded.sim.tune", "find gains that keep the funnels at a given tick rate"),
+    "plot": ("ppc_embedded.sim.cli_plot", "summary and figures of a recorded run (sim or bus)"),
 }
 
 

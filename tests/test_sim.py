@@ -249,3 +249,21 @@ def test_input_constraint_is_flagged_and_reported(paper_pf):
     assert ((m.flags[lost] & 1) != 0).all()
     report = check_config(cfg.replace("simulation", duration=20.0), seeds=1)
     assert not report.ok and any("saturates" in r for r in report.reasons)
+
+
+def test_plot_works_on_a_recording_and_on_a_simulation(tmp_path, capsys, robots):
+    """`ppc plot` on a sim run.csv reproduces the simulation's own verdict and extremes."""
+    out = tmp_path / "sim"
+    main(["simulate", str(CONFIG / "ir_robots.yaml"), "--duration", "4", "--out", str(out),
+          "--json", "--no-plots"])
+    simulated = json.loads(capsys.readouterr().out)
+    code = main(["plot", str(CONFIG / "ir_robots.yaml"), str(out / "run.csv"), "--json"])
+    replayed = json.loads(capsys.readouterr().out)
+    assert code == (0 if replayed["funnels_held"] else 1)
+    assert replayed["funnels_held"] == simulated["funnels_held"]
+    assert replayed["min_gap"] == pytest.approx(simulated["min_gap"], abs=2e-3)
+    assert replayed["max_abs_output"] == pytest.approx(simulated["max_abs_output"], rel=1e-6)
+    for name in ("errors.png", "inputs.png", "gaps.png"):
+        assert (out / name).stat().st_size > 1000
+    assert main(["plot", str(CONFIG / "paper_pf.yaml"), str(out / "run.csv")]) == 2
+    assert "not a run of" in capsys.readouterr().err

@@ -18,6 +18,8 @@ from typing import IO
 import can
 import numpy as np
 
+from ppc_embedded.sim.runfile import column_names, read_run
+
 __all__ = ["BusRecorder", "StateRecorder", "read_states"]
 
 
@@ -46,11 +48,7 @@ class StateRecorder:
     def __init__(self, path: str | Path, vehicles: int, block: int = 1000) -> None:
         self.path = Path(path)
         self.vehicles = vehicles
-        n = vehicles
-        names = ["t"]
-        names += [f"p{i}" for i in range(n + 1)] + [f"v{i}" for i in range(n + 1)]
-        for prefix in ("gap", "u", "flags", "margin", "state"):
-            names += [f"{prefix}{i}" for i in range(1, n + 1)]
+        names = column_names(vehicles, extra=("margin", "state"))
         self.columns = names
         self._block = np.empty((block, len(names)))
         self._rows = 0
@@ -87,12 +85,5 @@ class StateRecorder:
 
 def read_states(path: str | Path) -> dict[str, np.ndarray]:
     """The states CSV as ``{"t": (T,), "p": (T, N+1), "v", "gap", "u", "flags", "margin",
-    "state": (T, N)}``."""
-    with Path(path).open(encoding="utf-8") as fh:
-        header = fh.readline().strip().split(",")
-        data = np.loadtxt(fh, delimiter=",", ndmin=2)
-    out: dict[str, np.ndarray] = {"t": data[:, 0]}
-    for prefix in ("p", "v", "gap", "u", "flags", "margin", "state"):
-        index = [n for n, name in enumerate(header) if name.rstrip("0123456789") == prefix]
-        out[prefix] = data[:, index]
-    return out
+    "state": (T, N)}`` (the layout of :mod:`ppc_embedded.sim.runfile`)."""
+    return read_run(path)

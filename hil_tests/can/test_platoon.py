@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from can_hil import assert_gaps_within, funnel_margins
+from can_hil import assert_gaps_within, config_path, funnel_margins
 
 from bridges.can.codec import NodeState
 from ppc_embedded import Status
+from ppc_embedded.cli import main
 
 ENGAGED = int(NodeState.ENGAGED)
 
@@ -66,3 +67,10 @@ def test_robot_experiment(platoon, tmp_path):
     assert not np.any(flags & int(Status.INPUT_TIMEOUT))
     frames = list(can.BLFReader(str(log)))
     assert len(frames) > 900 * 4 * 2
+    # the simulator's summary and plots work on the recording, and agree with it
+    out = tmp_path / "plots"
+    assert (
+        main(["plot", str(config_path("robots_hil.yaml")), str(p.states_csv), "--out", str(out)])
+        == 0
+    )
+    assert (out / "errors.png").stat().st_size > 1000

@@ -14,6 +14,7 @@ import numpy as np
 from ppc_embedded.config import PlatoonConfig, load_config
 from ppc_embedded.controller import Status
 from ppc_embedded.sim.engine import SimulationResult, simulate
+from ppc_embedded.sim.runfile import column_names
 from ppc_embedded.sim.scenario import simulation_spec
 
 
@@ -196,24 +197,19 @@ def write_run(result: SimulationResult, out: Path, fmt: str) -> Path:
         )
         return path
     path = out / "run.csv"
-    header = ["t", "p0", "v0"] + [
-        f"{name}{i}" for i in range(1, n + 1) for name in ("p", "v", "gap", "out", "flags")
+    columns = [
+        result.t[:, None],
+        result.positions,
+        result.speeds,
+        result.gaps,
+        result.outputs,
+        result.flags,
     ]
-    columns = [result.t, result.positions[:, 0], result.speeds[:, 0]]
-    gaps = result.gaps
-    for i in range(n):
-        columns += [
-            result.positions[:, i + 1],
-            result.speeds[:, i + 1],
-            gaps[:, i],
-            result.outputs[:, i],
-            result.flags[:, i],
-        ]
     np.savetxt(
         path,
-        np.column_stack(columns),
+        np.hstack(columns),
         delimiter=",",
-        header=",".join(header),
+        header=",".join(column_names(n)),
         comments="",
         fmt="%.10g",
     )

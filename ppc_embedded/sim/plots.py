@@ -29,8 +29,9 @@ def plot_result(result: SimulationResult, out_dir: str | Path, prefix: str = "")
     t = result.t
     n = cfg.vehicles
     colours = plt.cm.viridis(np.linspace(0.0, 0.9, n))
-    title = f"{Path(cfg.source).name}: {cfg.architecture.upper()}, {n} followers, " + (
-        f"{cfg.rate_hz:g} Hz sampled" if result.integrator == "sampled" else "continuous"
+    how = {"sampled": f"{cfg.rate_hz:g} Hz sampled", "accurate": "continuous"}
+    title = f"{Path(cfg.source).name}: {cfg.architecture.upper()}, {n} followers, " + how.get(
+        result.integrator, f"{cfg.rate_hz:g} Hz, recorded"
     )
     paths = []
 
