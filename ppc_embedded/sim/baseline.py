@@ -22,9 +22,14 @@ from ppc_embedded.sim.models import DynamicVehicles, Plant
 
 __all__ = ["LINEAR_GAINS", "LinearBaseline"]
 
-# Tuned once at N = 10 on the Section V-A scenario (grid kp in {0.5 .. 20}, kv in {1 .. 40},
-# minimising E_ts + E_ss; `ppc compare --tune-baseline` repeats the search).
-LINEAR_GAINS = {"pf": (4.0, 6.0), "bd": (4.0, 6.0)}
+# Tuned once at N = 10 on the Section V-A scenario at 1 kHz, seed 1, by `ppc compare
+# --tune-baseline --rate 1000`: grid kp in {1, 2, 4, ..., 64}, kv in {2, 4, ..., 64}, minimising
+# E_ts + E_ss among the gains that keep the gaps within limits and |u| <= 30 kN. Measured
+# (2026-12-13): PF best kp = 64, kv = 64 (E_ts = 0.0155, E_ss = 0.645); BD best kp = 64,
+# kv = 64 (E_ts = 0.314, E_ss = 26.0). Both sit at the grid's corner: larger gains keep
+# improving E at N = 10; the grid stops at an 8 rad/s position loop, a realistic bandwidth for
+# a vehicle's longitudinal control.
+LINEAR_GAINS = {"pf": (64.0, 64.0), "bd": (64.0, 64.0)}
 
 
 class LinearBaseline:

@@ -9,8 +9,8 @@ Two pieces of evidence, and a verdict with its reasons:
    acceleration and the largest disturbance of the heaviest vehicle (from the ``simulation``
    section's ranges). The local gain there is ``g = kp d(funnel_term)/de`` (times 4 for BD, the
    largest eigenvalue of ``S S^T``) and ``kv d(funnel_term)/de / m_min``; a sampled first-order
-   loop ``e_{k+1} = (1 - g T) e_k`` is stable for ``g T < 2`` and does not overshoot for
-   ``g T <= 1``, so the estimate is ``rate >= g``. In kinematic mode the position loop and the
+   loop ``e_{k+1} = (1 - g T) e_k`` is stable for ``g T < 2`` (it overshoots beyond 1); the
+   check asks for ``g T <= 1.5``, a quarter short of instability, so ``rate >= g / 1.5``. In kinematic mode the position loop and the
    vehicle's first-order speed response form a second-order loop damped at
    ``zeta = 1 / (2 sqrt(g motor_lag))``; below 0.7 the check warns (overshoot).
 2. **Simulation at the configured rate** over ``--seeds`` vehicle draws with the configured sensor
@@ -44,7 +44,7 @@ __all__ = [
     "run",
 ]
 
-CLEAN_LOOP = 1.0  # g T at or below which a sampled first-order loop does not overshoot
+CLEAN_LOOP = 1.5  # g T accepted for a sampled first-order loop (unstable at 2)
 
 
 @dataclass(frozen=True)

@@ -38,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the scenario (vehicles, leader) to compare on",
     )
     parser.add_argument("--vehicles", type=int, nargs="+", default=list(DEFAULT_N))
-    parser.add_argument("--rate", type=float, default=5000.0, help="control rate [Hz]")
+    parser.add_argument("--rate", type=float, default=1000.0, help="control rate [Hz]")
     parser.add_argument("--duration", type=float, default=120.0, help="T [s]")
     parser.add_argument("--t-s", type=float, default=10.0, help="transient period t_s [s]")
     parser.add_argument("--seed", type=int, default=1)
@@ -223,6 +223,6 @@ def tune_baseline(args: argparse.Namespace) -> int:
         print(
             f"{arch.upper()}: best kp={best['kp']:g}, kv={best['kv']:g} "
             f"(E_ts={best['E_ts']:.4g}, E_ss={best['E_ss']:.4g}); "
-            f"{len(ok)}/{len(rows)} grid points kept the gaps within limits"
+            f"{len(ok)}/{len(rows)} grid points kept the gaps within limits and |u| <= 30 kN"
         )
     return 0
