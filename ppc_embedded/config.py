@@ -153,6 +153,18 @@ class PlatoonConfig:
                 )
         return problems
 
+    def check_vehicle_gaps(
+        self, i: int, front_gap: float | None, rear_gap: float | None = None
+    ) -> list[str]:
+        """:meth:`check_initial_gaps` for what follower ``i``'s own sensors measure: its front
+        gap and, under BD (i < N), its rear gap, i.e. follower i+1's front gap."""
+        self._check_index(i)
+        gaps: list[float | None] = [f.desired_gap for f in self.funnels]
+        gaps[i - 1] = math.nan if front_gap is None else front_gap
+        if self.architecture == "bd" and i < self.vehicles:
+            gaps[i] = math.nan if rear_gap is None else rear_gap
+        return self.check_initial_gaps(gaps)
+
     def replace(self, section: str = "platoon", **values: Any) -> PlatoonConfig:
         """A re-validated copy with ``values`` set in ``section`` (e.g. ``vehicles=25``)."""
         data = copy.deepcopy(dict(self.raw))

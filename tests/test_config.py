@@ -95,6 +95,17 @@ def test_check_initial_gaps_assumption_a1():
     assert "initial funnel" in narrow.check_initial_gaps([2.5, 4.0, 4.0])[0]
 
 
+def test_check_vehicle_gaps_uses_own_sensors_only():
+    cfg = parse_config(BASE)  # BD, N = 3
+    assert cfg.check_vehicle_gaps(2, 4.0, 4.5) == []
+    assert "vehicle 2" in cfg.check_vehicle_gaps(2, 0.1, 4.0)[0]
+    assert "vehicle 3" in cfg.check_vehicle_gaps(2, 4.0, 9.0)[0]  # the rear gap is 3's front
+    assert "not a finite number" in cfg.check_vehicle_gaps(1, None)[0]
+    assert cfg.check_vehicle_gaps(3, 4.0, 99.0) == []  # the last vehicle has no rear term
+    pf = parse_config(with_("platoon.architecture", "pf"))
+    assert pf.check_vehicle_gaps(1, 4.0, 99.0) == []
+
+
 def test_load_config_reads_files(tmp_path):
     path = tmp_path / "c.yaml"
     path.write_text("platoon: {vehicles: 1}\n")

@@ -254,8 +254,18 @@ def test_input_constraint_is_flagged_and_reported(paper_pf):
 def test_plot_works_on_a_recording_and_on_a_simulation(tmp_path, capsys, robots):
     """`ppc plot` on a sim run.csv reproduces the simulation's own verdict and extremes."""
     out = tmp_path / "sim"
-    main(["simulate", str(CONFIG / "ir_robots.yaml"), "--duration", "4", "--out", str(out),
-          "--json", "--no-plots"])
+    main(
+        [
+            "simulate",
+            str(CONFIG / "ir_robots.yaml"),
+            "--duration",
+            "4",
+            "--out",
+            str(out),
+            "--json",
+            "--no-plots",
+        ]
+    )
     simulated = json.loads(capsys.readouterr().out)
     code = main(["plot", str(CONFIG / "ir_robots.yaml"), str(out / "run.csv"), "--json"])
     replayed = json.loads(capsys.readouterr().out)

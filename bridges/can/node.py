@@ -197,11 +197,7 @@ class CanNode:
 
     def _refuse(self, front: float | None, rear: float | None) -> bool:
         """Check A1 / eq. (pp_t_zero) on the measured gaps; True (and log once) if it fails."""
-        gaps = [f.desired_gap for f in self.config.funnels]
-        gaps[self.vehicle - 1] = front
-        if rear is not None:
-            gaps[self.vehicle] = rear
-        problems = self.config.check_initial_gaps(gaps)
+        problems = self.config.check_vehicle_gaps(self.vehicle, front, rear)
         if problems != self.refusal:
             if problems:
                 log.warning("node %d refuses to engage: %s", self.vehicle, "; ".join(problems))

@@ -390,11 +390,7 @@ class MavlinkNode(Background):
     def _engage(self, t: float, front: float | None, rear: float | None) -> str:
         """Engage only with gaps that satisfy A1 and eq. (pp_t_zero) (else stay stopped)."""
         i = self.options.vehicle
-        gaps = [f.desired_gap for f in self.config.funnels]
-        gaps[i - 1] = math.nan if front is None else front
-        if self.bidirectional:
-            gaps[i] = math.nan if rear is None else rear
-        problems = self.config.check_initial_gaps(gaps)
+        problems = self.config.check_vehicle_gaps(i, front, rear)
         if problems:
             reason = problems[0]
             if reason != self._engage_refused:

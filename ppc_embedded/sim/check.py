@@ -10,8 +10,9 @@ Two pieces of evidence, and a verdict with its reasons:
    section's ranges). The local gain there is ``g = kp d(funnel_term)/de`` (times 4 for BD, the
    largest eigenvalue of ``S S^T``) and ``kv d(funnel_term)/de / m_min``; a sampled first-order
    loop ``e_{k+1} = (1 - g T) e_k`` is stable for ``g T < 2`` (it overshoots beyond 1); the
-   check asks for ``g T <= 1.5``, a quarter short of instability, so ``rate >= g / 1.5``. In kinematic mode the position loop and the
-   vehicle's first-order speed response form a second-order loop damped at
+   check asks for ``g T <= 1.5``, a quarter short of instability, so ``rate >= g / 1.5``. In
+   kinematic mode the position loop and the vehicle's first-order speed response form a
+   second-order loop damped at
    ``zeta = 1 / (2 sqrt(g motor_lag))``; below 0.7 the check warns (overshoot).
 2. **Simulation at the configured rate** over ``--seeds`` vehicle draws with the configured sensor
    model: funnels held with at least ``--margin`` of their width to spare, the peak ``abs(u)``
