@@ -124,12 +124,18 @@ def _run_all(cases: list[tuple], jobs: int) -> list[dict]:
             print(
                 f"  {row['method']:6s} {row['architecture']} N={row['N']:<4d} "
                 f"E_ts={row['E_ts']:.4g} E_ss={row['E_ss']:.4g} "
-                f"{'held' if row['funnels_held'] else 'funnel LOST'} "
+                f"{_verdict(row)} "
                 f"({row['wall_s']:.0f} s)",
                 flush=True,
             )
             rows.append(row)
     return rows
+
+
+def _verdict(row: dict) -> str:
+    if row["method"] == "ppc":
+        return "funnels held" if row["funnels_held"] else "funnel LOST"
+    return "gaps within limits" if row["gaps_within_limits"] else "gap limits violated"
 
 
 def format_table(rows: list[dict], args: argparse.Namespace) -> str:
