@@ -2,9 +2,12 @@
 
 The paper's Section V-A platoon (config/paper_bd.yaml, re-sized to N followers at the desired
 gaps), 120 s, controllers at 1 kHz with one RK4 step per tick; then the same closed loop in
-continuous time with solve_ivp (LSODA, rtol 1e-8, atol 1e-10). Goal: N=150 in < 10 s wall.
+continuous time with solve_ivp (LSODA, rtol 1e-8, atol 1e-10) over the first --lsoda-duration
+seconds (the stiff loop makes a full LSODA run take many minutes), compared as simulated
+seconds per wall second. Goal: N=150 for 120 s in < 10 s wall.
 
-    python benchmarks/simulator_speed.py [--vehicles 10 150] [--duration 120] [--no-lsoda]
+    python benchmarks/simulator_speed.py [--vehicles 10 150] [--duration 120]
+                                         [--lsoda-duration 10] [--no-lsoda]
 """
 
 from __future__ import annotations
@@ -32,11 +35,12 @@ def main() -> None:
     parser.add_argument("--vehicles", type=int, nargs="+", default=[10, 150])
     parser.add_argument("--duration", type=float, default=120.0)
     parser.add_argument("--rate", type=float, default=1000.0)
+    parser.add_argument("--lsoda-duration", type=float, default=10.0)
     parser.add_argument("--no-lsoda", action="store_true")
     args = parser.parse_args()
     print(
-        f"{'N':>4s}  {'sampled wall':>12s}  {'sim s / wall s':>14s}  {'LSODA wall':>10s}  "
-        f"{'LSODA / sampled':>15s}"
+        f"{'N':>4s}  {'sampled wall':>12s}  {'sim s / wall s':>14s}  "
+        f"{'LSODA sim s / wall s':>20s}  {'sampled / LSODA':>15s}"
     )
     for n in args.vehicles:
         config = load_config(CONFIG).replace(vehicles=n, rate_hz=args.rate)
@@ -45,9 +49,12 @@ def main() -> None:
         wall, _ = timed(config, spec)
         line = f"{n:4d}  {wall:10.2f} s  {args.duration / wall:14.1f}"
         if not args.no_lsoda:
-            lsoda, result = timed(config, dataclasses.replace(spec, integrator="accurate"))
-            line += f"  {lsoda:8.2f} s  {lsoda / wall:15.2f}"
-            line += f"   ({result.extra['rhs_evaluations']} RHS evaluations)"
+            short = dataclasses.replace(spec, integrator="accurate", duration=args.lsoda_duration)
+            lsoda, result = timed(config, short)
+            speed, lsoda_speed = args.duration / wall, args.lsoda_duration / lsoda
+            line += f"  {lsoda_speed:20.2f}  {speed / lsoda_speed:15.1f}"
+            line += f"   (LSODA: {args.lsoda_duration:g} s in {lsoda:.1f} s, "
+            line += f"{result.extra['rhs_evaluations']} RHS evaluations)"
         print(line, flush=True)
 
 
