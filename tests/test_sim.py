@@ -277,3 +277,36 @@ def test_plot_works_on_a_recording_and_on_a_simulation(tmp_path, capsys, robots)
         assert (out / name).stat().st_size > 1000
     assert main(["plot", str(CONFIG / "paper_pf.yaml"), str(out / "run.csv")]) == 2
     assert "not a run of" in capsys.readouterr().err
+
+
+def test_vehicle_draws_follow_the_configured_ranges(paper_pf):
+    from ppc_embedded.sim.models import DynamicVehicles
+
+    spec = simulation_spec(paper_pf).vehicle
+    first = DynamicVehicles.draw(1000, spec, np.random.default_rng(7))
+    again = DynamicVehicles.draw(1000, spec, np.random.default_rng(7))
+    np.testing.assert_array_equal(first.mass, again.mass)  # a seed fixes the draw
+    assert first.mass.min() >= 500 and first.mass.max() <= 1500
+    assert first.amplitude.min() >= 1000 and first.amplitude.max() <= 1500
+    assert 2 * np.pi <= first.frequency.min() and first.frequency.max() <= 4 * np.pi
+    assert first.mass.std() > 200  # uniform over [500, 1500], not a constant
+    np.testing.assert_allclose(first.drag(np.array([2.0] * 1000)), -(50 * 2 + 25 * 4))
+
+
+def test_accurate_mode_agrees_with_a_fast_sampled_loop(paper_pf):
+    """Continuous time (solve_ivp) against the 5 kHz sampled loop, first 5 s of the paper's PF."""
+    spec = dataclasses.replace(simulation_spec(paper_pf), duration=5.0)
+    sampled = simulate(paper_pf, spec).metrics
+    accurate_result = simulate(paper_pf, dataclasses.replace(spec, integrator="accurate"))
+    accurate = accurate_result.metrics
+    assert accurate_result.integrator == "accurate" and accurate.funnel_held.all()
+    assert accurate.e_ts == pytest.approx(sampled.e_ts, rel=0.01)
+    np.testing.assert_allclose(accurate.max_gap, sampled.max_gap, rtol=1e-3)
+    np.testing.assert_allclose(accurate.position_margin, sampled.position_margin, atol=2e-3)
+
+
+def test_progress_is_reported_up_to_completion(robots):
+    seen = []
+    spec = dataclasses.replace(simulation_spec(robots), duration=2.0)
+    simulate(robots, spec, progress=seen.append)
+    assert seen[-1] == 1.0 and seen == sorted(seen) and len(seen) > 10
