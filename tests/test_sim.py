@@ -234,7 +234,7 @@ def test_input_constraint_is_flagged_and_reported(paper_pf):
 
     The library clips the output and raises SATURATED on those ticks; when the funnel is then
     lost it raises FUNNEL_VIOLATION, the summary reports which vehicles and when, and
-    `ppc check` refuses the config ("output saturates ...").
+    `ppc check` refuses the config ("the output reaches limits.output ...").
     """
     from ppc_embedded.sim.check import check_config
 
@@ -248,7 +248,7 @@ def test_input_constraint_is_flagged_and_reported(paper_pf):
     assert lost.any() and (lost <= saturated).all()  # only saturated vehicles lost the funnel
     assert ((m.flags[lost] & 1) != 0).all()
     report = check_config(cfg.replace("simulation", duration=20.0), seeds=1)
-    assert not report.ok and any("saturates" in r for r in report.reasons)
+    assert not report.ok and any("reaches limits.output" in r for r in report.reasons)
 
 
 def test_plot_works_on_a_recording_and_on_a_simulation(tmp_path, capsys, robots):
