@@ -233,7 +233,9 @@ class LockStepDriver:
     :class:`Freshness` ages count whole ticks. A sync that is not newer than the last one is
     ignored (counted in :attr:`stale_syncs`): a repeated or reordered sync never runs a tick
     twice. Before the first sync ``now()`` is 0, so samples received before a node joins a
-    running plant are stale at its first tick.
+    running plant are stale at its first tick. As with :class:`RealTimeDriver`, an exception in
+    ``on_tick`` stops the driver (``running`` becomes False, so a watchdog sees it) and is
+    re-raised by :meth:`stop`.
     """
 
     def __init__(self, rate_hz: float, on_tick: TickHandler) -> None:
@@ -245,6 +247,7 @@ class LockStepDriver:
         self.stale_syncs = 0
         self._running = False
         self._now = 0.0
+        self._error: BaseException | None = None
 
     def now(self) -> float:
         return self._now
@@ -253,7 +256,11 @@ class LockStepDriver:
         self._running = True
 
     def stop(self) -> None:
+        """Stop ticking; re-raise the exception that stopped a tick, if any."""
         self._running = False
+        error, self._error = self._error, None
+        if error is not None:
+            raise error
 
     @property
     def running(self) -> bool:
@@ -271,6 +278,10 @@ class LockStepDriver:
         self._now = t
         try:
             self.on_tick(k, t)
+        except BaseException as exc:  # the control loop died: stop, and tell stop()'s caller
+            self._error = exc
+            self._running = False
+            raise
         finally:
             self._now = (k + 1) / self.rate_hz
         return True

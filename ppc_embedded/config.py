@@ -168,7 +168,7 @@ class PlatoonConfig:
     def replace(self, section: str = "platoon", **values: Any) -> PlatoonConfig:
         """A re-validated copy with ``values`` set in ``section`` (e.g. ``vehicles=25``)."""
         data = copy.deepcopy(dict(self.raw))
-        data.setdefault(section, {}).update(values)
+        data[section] = {**(data.get(section) or {}), **values}
         return parse_config(data, self.source)
 
     def _check_index(self, i: int) -> None:
@@ -328,6 +328,13 @@ class _Parser:
         )
         if not guards.funnel_clamp < 1:
             raise self.error("guards.funnel_clamp", f"must be < 1, got {guards.funnel_clamp:g}")
+        widest = max(f.desired_gap for f in funnels)
+        if not guards.max_range > widest:
+            raise self.error(
+                "guards.max_range",
+                f"{guards.max_range:g} m does not exceed the desired gap {widest:g} m: every "
+                "range sample would be rejected and the controller could never engage",
+            )
         if abs(guards.safe_command) > output_limit:
             raise self.error(
                 "guards.safe_command",

@@ -9,7 +9,8 @@ ones, so around the law this class adds, each with a status flag (:class:`Status
   samples return;
 * funnel clamping: a normalised error that reaches its funnel edge is clamped to
   ``(1 - funnel_clamp)`` of the edge, so ``log`` stays finite and the barrier keeps pushing back;
-* output limits: ``|output| <= output_limit`` and, optionally, ``|d output/dt| <= rate_limit``.
+* output limits: ``|output| <= output_limit`` and, optionally, ``|d output/dt| <= rate_limit``
+  (the safe command is exempt from the rate limit: a failsafe applies at once).
 
 ``step`` allocates no containers: per tick it creates floats only, and stores the last tick's
 terms in ``__slots__`` for introspection.
@@ -61,6 +62,7 @@ _SPEED_BAD = int(Status.SPEED_INVALID | Status.INPUT_HELD)
 _TIMEOUT = int(Status.INPUT_TIMEOUT)
 _HELD = int(Status.INPUT_HELD)
 _NOT_ENGAGED = int(Status.NOT_ENGAGED)
+_SAFE = _TIMEOUT | _NOT_ENGAGED
 _INF = math.inf
 
 
@@ -440,7 +442,7 @@ class VehicleController:
         elif output < -limit:
             output = -limit
             flags |= _SATURATED
-        if self._has_rate_limit:
+        if self._has_rate_limit and not flags & _SAFE:  # the failsafe applies at once
             max_step = self.rate_limit * (t - self._last_t)
             previous = self.output
             if output > previous + max_step:

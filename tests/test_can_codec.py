@@ -180,7 +180,9 @@ def test_invalid_values_are_sent_as_invalid():
     assert rx.decode(tx.encode(FrontRange(1, math.nan))).range is None
     assert rx.decode(tx.encode(FrontRange(1, -0.1))).range is None
     assert rx.decode(tx.encode(Speed(1, math.inf))).speed is None
-    assert rx.decode(tx.encode(FrontRange(1, 5000.0))).range == pytest.approx(1677.7215)
+    assert rx.decode(tx.encode(FrontRange(1, math.inf))).range is None
+    assert rx.decode(tx.encode(FrontRange(1, 5000.0))).range is None  # beyond the DBC: no reading
+    assert rx.decode(tx.encode(Speed(1, 1e4))).speed is None
     status = rx.decode(tx.encode(ControllerStatus(1, 0, -math.inf, 0, NodeState.ENGAGED)))
     assert status.funnel_margin == pytest.approx(-32.768)
     with pytest.raises(ValueError):

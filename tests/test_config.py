@@ -76,7 +76,8 @@ def test_per_vehicle_overrides_and_default_m():
 
 
 def test_replace_revalidates():
-    cfg = parse_config(BASE)
+    cfg = parse_config({**BASE, "limits": None})
+    assert cfg.replace("limits", output=5.0).output_limit == 5.0  # an empty section is fine
     assert cfg.replace(vehicles=25).vehicles == 25
     with pytest.raises(ConfigError, match=r"platoon\.architecture"):
         cfg.replace(architecture="ring")
@@ -160,6 +161,7 @@ def test_invalid_yaml(tmp_path):
         (with_("guards.input_timeout", -1), "guards.input_timeout", ">= 0"),
         (with_("guards.funnel_clamp", 1.0), "guards.funnel_clamp", "< 1"),
         (with_("guards.max_range", math.inf), "guards.max_range", "finite"),
+        (with_("guards.max_range", 3.0), "guards.max_range", "does not exceed the desired gap"),
         (
             with_("limits.output", 10, with_("guards.safe_command", -20)),
             "guards.safe_command",

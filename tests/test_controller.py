@@ -221,3 +221,15 @@ def test_funnel_and_velocity_funnel_validation():
         VelocityFunnel(a=0.5)
     with pytest.raises(ValueError, match="c must be"):
         VelocityFunnel(c=0.0)
+
+
+def test_safe_command_is_not_rate_limited():
+    """A failsafe applies at once: the rate limit never ramps towards the safe command."""
+    c = make(mode="kinematic", rate_limit=1.0, input_timeout=0.1, safe_command=0.0)
+    fast = c.step(0.0, 7.5, None, None)
+    assert fast > 0.5
+    c.step(0.05, math.nan, None, None)  # held
+    assert c.step(0.2, math.nan, None, None) == 0.0  # timed out: safe at once
+    assert c.status == Status.FRONT_GAP_INVALID | Status.INPUT_TIMEOUT
+    assert c.step(0.3, 7.5, None, None) == pytest.approx(0.1)  # back: ramps up again
+    assert Status.RATE_LIMITED in c.status

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+from pathlib import Path
 
 import pytest
 from hypothesis import given
@@ -175,3 +176,13 @@ def test_signing_key_missing_or_empty(tmp_path, monkeypatch):
     monkeypatch.delenv("PPC_NO_KEY", raising=False)
     with pytest.raises(ValueError, match="unset"):
         p.load_signing_key(env="PPC_NO_KEY")
+
+
+def test_lockstep_rate_is_limited_by_the_millisecond_sync():
+    from bridges.mavlink.protocol import check_lockstep_rate
+    from ppc_embedded import ConfigError, load_config
+
+    robots = load_config(Path(__file__).resolve().parents[1] / "config" / "ir_robots.yaml")
+    check_lockstep_rate(robots)  # 50 Hz
+    with pytest.raises(ConfigError, match="time_boot_ms"):
+        check_lockstep_rate(robots.replace(rate_hz=2000))

@@ -68,13 +68,12 @@ def test_output_always_finite_and_within_limits(controller, ticks):
         assert isinstance(out, float) and math.isfinite(out)
         assert abs(out) <= controller.output_limit
         assert out == controller.output
-        if controller.rate_limit is not None and previous is not None:
+        status = controller.status
+        if status & (Status.INPUT_TIMEOUT | Status.NOT_ENGAGED):
+            assert out == controller.safe_command  # the failsafe is exact, never ramped
+            assert not status & Status.RATE_LIMITED
+        elif controller.rate_limit is not None and previous is not None:
             allowed = controller.rate_limit * (t - t_previous)
             assert abs(out - previous) <= allowed + 1e-12 * max(1.0, abs(out))
-        status = controller.status
-        if status & (Status.INPUT_TIMEOUT | Status.NOT_ENGAGED) and not status & (
-            Status.RATE_LIMITED | Status.SATURATED
-        ):
-            assert out == controller.safe_command
         previous = out
     assert math.isfinite(controller.funnel_margin)

@@ -130,3 +130,18 @@ def test_shutdown_runs_callbacks_once_in_reverse_and_reports_errors():
     assert order == ["node", "bus"] and shutdown.requested
     shutdown.close()
     assert order == ["node", "bus"]
+
+
+def test_lockstep_tick_error_stops_the_driver_and_is_reraised():
+    def broken(k: int, t: float) -> None:
+        raise RuntimeError("controller bug")
+
+    driver = LockStepDriver(100.0, broken)
+    driver.start()
+    with pytest.raises(RuntimeError, match="controller bug"):
+        driver.sync(0)
+    assert not driver.running  # a node's watchdog sees the dead loop
+    assert driver.sync(1) is False
+    with pytest.raises(RuntimeError, match="controller bug"):
+        driver.stop()
+    driver.stop()  # raised once only

@@ -108,6 +108,8 @@ def test_csv_leader_from_config(tmp_path, robots):
     ("section", "key"),
     [
         ({"duration": 0}, "simulation.duration"),
+        ({"duration": float("inf")}, "simulation.duration"),
+        ({"leader": {"profile": "constant", "speed": float("nan")}}, "simulation.leader.speed"),
         ({"integrator": "euler"}, "simulation.integrator"),
         ({"leader": {"profile": "sine"}}, "simulation.leader.profile"),
         ({"leader": {"profile": "csv"}}, "simulation.leader.path"),
@@ -310,3 +312,27 @@ def test_progress_is_reported_up_to_completion(robots):
     spec = dataclasses.replace(simulation_spec(robots), duration=2.0)
     simulate(robots, spec, progress=seen.append)
     assert seen[-1] == 1.0 and seen == sorted(seen) and len(seen) > 10
+
+
+@pytest.mark.parametrize("mode", ["dynamic", "kinematic"])
+def test_batch_bd_with_shared_ideal_sensors_equals_n_controllers(mode):
+    """rear_gaps=None (what simulate uses for BD with ideal sensors): follower i+1's front term
+    is reused as vehicle i's rear term; equal to N controllers fed rear_gap = gaps[i]."""
+    n = 9
+    config = config_for("bd", mode, n, output=5.0)
+    batch = BatchController(config)
+    vehicles = [config.controller(i) for i in range(1, n + 1)]
+    rng = np.random.default_rng(11)
+    desired = np.array([f.desired_gap for f in config.funnels])
+    for k in range(40):
+        t = 0.02 * k
+        gaps = np.clip(desired + rng.normal(0, 1.0, n), 0.0, None)
+        speeds = rng.normal(0, 0.3, n)
+        out = batch.step(t, gaps, None, speeds)
+        rear = np.append(gaps[1:], np.nan)
+        expected = [
+            c.step(t, float(gaps[i]), float(rear[i]), float(speeds[i]))
+            for i, c in enumerate(vehicles)
+        ]
+        np.testing.assert_allclose(out, expected, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(batch.flags, [c.flags for c in vehicles])

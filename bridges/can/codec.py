@@ -75,7 +75,7 @@ class _Range:
 
     def signals(self) -> dict[str, Any]:
         r = self.range
-        valid = r is not None and r >= 0.0  # NaN fails too; beyond the DBC maximum saturates
+        valid = r is not None and 0.0 <= r < math.inf  # NaN fails too; see Codec.encode
         return {"Range": r if valid else 0.0, "Valid": int(valid)}
 
     @classmethod
@@ -269,6 +269,15 @@ class _Binding:
     checksum_byte: int
     limits: tuple[tuple[str, float, float], ...]  # (signal, minimum, maximum)
 
+    def invalidate_unrepresentable(self, signals: dict[str, Any]) -> None:
+        """A reading outside its DBC range is sent as no reading (Valid = 0), not clamped."""
+        if not signals.get("Valid"):
+            return
+        for name, low, high in self.limits:
+            if name != "Valid" and not low <= signals[name] <= high:
+                signals["Valid"] = 0
+                return
+
     def saturate(self, signals: dict[str, Any]) -> None:
         """Clamp every signal into its DBC range (NaN goes to the minimum), in place."""
         for name, low, high in self.limits:
@@ -344,6 +353,7 @@ class Codec:
         counter = self._tx.get(arbitration_id, 0)
         self._tx[arbitration_id] = (counter + 1) & 0xF
         signals = frame.signals()
+        binding.invalidate_unrepresentable(signals)
         binding.saturate(signals)
         signals["Counter"] = counter
         signals["Checksum"] = 0

@@ -37,10 +37,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from bridges.mavlink.background import Background
 from bridges.mavlink.link import Link
-from bridges.mavlink.plant import _signing_arguments, signing_key_from
 from bridges.mavlink.protocol import (
     BODY_FRAMES,
     HOLD,
+    add_signing_arguments,
+    check_lockstep_rate,
     forward_speed,
     is_guided,
     mode_name,
@@ -48,6 +49,7 @@ from bridges.mavlink.protocol import (
     parse_orientation,
     range_m,
     setpoint_message,
+    signing_key_from,
     statustext_message,
 )
 from bridges.runtime import (
@@ -100,7 +102,6 @@ class NodeOptions:
     reversing: bool = True
     frame: int = mavlink.MAV_FRAME_BODY_NED
     signing_key: bytes | None = field(default=None, repr=False)
-    stale_after: float | None = None  # s a sample stays fresh; None: 3 control periods
 
     def __post_init__(self) -> None:
         if self.clock not in CLOCKS:
@@ -183,7 +184,7 @@ class MavlinkNode(Background):
         self.on_tick = on_tick
         self.rate_hz = config.rate_hz
         self.bidirectional = self.controller.rear is not None
-        stale = options.stale_after or 3.0 / config.rate_hz
+        stale = 3.0 / config.rate_hz  # a sample stays fresh for 3 control periods
         self.inputs = Freshness({"front": stale, "rear": stale, "speed": stale, "yaw": stale})
         self.link = Link(
             options.url,
@@ -193,6 +194,7 @@ class MavlinkNode(Background):
             signing_key=options.signing_key,
         )
         if options.clock == "lockstep":
+            check_lockstep_rate(config)
             self.driver: LockStepDriver | RealTimeDriver = LockStepDriver(self.rate_hz, self._tick)
         else:
             self.driver = RealTimeDriver(self.rate_hz, self._tick, name="mavlink-node-tick")
@@ -533,7 +535,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frame", choices=sorted(BODY_FRAMES), default="body_ned")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument("--csv", help="write one row per tick")
-    _signing_arguments(parser)
+    add_signing_arguments(parser)
 
 
 def options_from(args: argparse.Namespace) -> NodeOptions:

@@ -37,7 +37,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from bridges.mavlink.autopilot import RoverAutopilot, RoverParams
 from bridges.mavlink.background import Background
 from bridges.mavlink.link import Link, wait_any
-from bridges.mavlink.protocol import UNKNOWN_DISTANCE, load_signing_key, parse_orientation
+from bridges.mavlink.protocol import (
+    UNKNOWN_DISTANCE,
+    add_signing_arguments,
+    check_lockstep_rate,
+    parse_orientation,
+    signing_key_from,
+)
 from bridges.runtime import Shutdown, Ticker
 from ppc_embedded.config import ConfigError, PlatoonConfig, load_config
 from ppc_embedded.sim.models import Leader, RangeSensor, build_plant
@@ -95,6 +101,8 @@ class MavlinkRoverPlant(Background):
             raise ConfigError(f"{config.source}: the MAVLink plant emulates kinematic rovers")
         if clock not in CLOCKS:
             raise ValueError(f"clock must be one of {CLOCKS}, got {clock!r}")
+        if clock == "lockstep":
+            check_lockstep_rate(config)
         n = config.vehicles
         ports = list(ports) if ports is not None else [0] * n
         if len(ports) != n:
@@ -388,22 +396,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=2.0,
         help="s the rovers must be armed in GUIDED before the leader starts",
     )
-    _signing_arguments(parser)
+    add_signing_arguments(parser)
     parser.add_argument("--csv", help="write t, leader and follower positions, speeds, gaps")
-
-
-def _signing_arguments(parser: argparse.ArgumentParser) -> None:
-    group = parser.add_mutually_exclusive_group()
-    group.add_argument("--signing-key-file", help="MAVLink 2 signing: 64 hex digits or passphrase")
-    group.add_argument("--signing-key-env", help="... or the environment variable holding it")
-
-
-def signing_key_from(args: argparse.Namespace) -> bytes | None:
-    """The key named by ``--signing-key-file`` / ``--signing-key-env`` (ConfigError if bad)."""
-    try:
-        return load_signing_key(args.signing_key_file, args.signing_key_env)
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
 
 
 class _CsvLog:

@@ -8,6 +8,7 @@ velocity-only ``SET_POSITION_TARGET_LOCAL_NED``, and the type_mask rules ArduPil
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import math
 import os
@@ -16,11 +17,15 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from ppc_embedded.config import ConfigError
+
 __all__ = [
     "GUIDED",
     "HOLD",
     "ROVER_MODES",
     "SetpointMask",
+    "add_signing_arguments",
+    "check_lockstep_rate",
     "decode_type_mask",
     "forward_speed",
     "is_guided",
@@ -30,6 +35,7 @@ __all__ = [
     "parse_orientation",
     "range_m",
     "setpoint_message",
+    "signing_key_from",
     "statustext_message",
     "velocity_type_mask",
 ]
@@ -254,3 +260,30 @@ def load_signing_key(path: str | Path | None = None, env: str | None = None) -> 
         except ValueError:
             pass
     return hashlib.sha256(text.encode("utf-8")).digest()
+
+
+def add_signing_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--signing-key-file`` / ``--signing-key-env`` (the node and the plant share them)."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--signing-key-file", help="MAVLink 2 signing: 64 hex digits or passphrase")
+    group.add_argument("--signing-key-env", help="... or the environment variable holding it")
+
+
+def signing_key_from(args: argparse.Namespace) -> bytes | None:
+    """The key named by ``--signing-key-file`` / ``--signing-key-env`` (ConfigError if bad)."""
+    try:
+        return load_signing_key(args.signing_key_file, args.signing_key_env)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
+MAX_LOCKSTEP_RATE_HZ = 1000.0  # the lock-step sync is SYSTEM_TIME.time_boot_ms: 1 ms steps
+
+
+def check_lockstep_rate(config) -> None:
+    """ConfigError unless ``rate_hz`` fits the millisecond sync of the MAVLink lock-step."""
+    if config.rate_hz > MAX_LOCKSTEP_RATE_HZ:
+        raise ConfigError(
+            f"{config.source}: platoon.rate_hz = {config.rate_hz:g}: MAVLink lock-step syncs on "
+            f"time_boot_ms (1 ms), so it runs at most {MAX_LOCKSTEP_RATE_HZ:g} Hz"
+        )

@@ -1,6 +1,8 @@
 #!/bin/sh
 # Run inside the VM (hil_tests/vcan_vm/run.sh): capture vcan0 with candump while the CAN HIL
 # subset (-m vcan) runs on the real SocketCAN channel, then decode the capture with the DBC.
+# --capture=sys: pytest's fd capture uses unlinked temporary files, which the 9p host share of
+# the VM cannot truncate.
 #   sh hil_tests/vcan_vm/ci_can_hil.sh PYTHON [PYTEST ARGS...]
 set -u
 python="$1"
@@ -11,7 +13,7 @@ candump -L vcan0 > "$out/candump.log" &
 dump=$!
 sleep 0.5
 "$python" -m pytest hil_tests/can -m vcan --can-interface socketcan --can-channel vcan0 \
-    -p no:cacheprovider "$@"
+    -p no:cacheprovider --capture=sys "$@"
 rc=$?
 sleep 0.5
 kill "$dump"

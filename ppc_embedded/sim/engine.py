@@ -93,7 +93,7 @@ class SimulationResult:
 class _Tracker:
     """Extremes and integrals over every tick, fed in chunks of ticks (vectorised per chunk)."""
 
-    def __init__(self, config: PlatoonConfig, t_s: float) -> None:
+    def __init__(self, config: PlatoonConfig, t_s: float, t_end: float = math.inf) -> None:
         f = config.funnels
         n = config.vehicles
         self.desired = np.array([x.desired_gap for x in f])
@@ -103,6 +103,7 @@ class _Tracker:
         self.floor = np.array([x.floor for x in f])
         self.decay = np.array([x.decay for x in f])
         self.t_s = t_s
+        self.t_end = t_end  # E_ss integrates over [t_s, t_end): the sample at T closes it
         self.margin = np.full(n, np.inf)
         self.first_violation = np.full(n, np.nan)
         self.min_gap = np.full(n, np.inf)
@@ -145,7 +146,7 @@ class _Tracker:
         energy = ((e * e).sum(axis=1) + (de * de).sum(axis=1)) * (dt / self.n)
         transient = t < self.t_s
         self.e_ts += float(energy[transient].sum())
-        self.e_ss += float(energy[~transient].sum())
+        self.e_ss += float(energy[~transient & (t < self.t_end - 1e-9)].sum())
 
     def metrics(self) -> Metrics:
         return Metrics(
@@ -250,7 +251,7 @@ def _simulate_sampled(
     buf_u = np.empty((chunk, n))
     buf_f = np.zeros((chunk, n), dtype=np.int64)
     recorded: list[tuple[np.ndarray, ...]] = []
-    tracker = _Tracker(config, t_s)
+    tracker = _Tracker(config, t_s, spec.duration)
     ideal = sensor.ideal
     # the rear sensors are separate devices: independent noise and dropouts
     rear_sensor = RangeSensor(spec.sensor, np.random.default_rng([spec.seed, 1]))
@@ -350,7 +351,7 @@ def _simulate_accurate(config, spec, plant, record_hz, t_s, progress) -> Simulat
     )
     if not solution.success:
         raise RuntimeError(f"solve_ivp failed: {solution.message}")
-    tracker = _Tracker(config, t_s)
+    tracker = _Tracker(config, t_s, spec.duration)
     positions = solution.y[: n + 1].T
     speeds = np.column_stack([[leader.speed(t) for t in solution.t], solution.y[n + 1 :].T])
     outputs = np.empty((len(solution.t), n))

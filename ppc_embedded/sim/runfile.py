@@ -7,6 +7,7 @@ and optionally more per-follower groups (the CAN plant adds ``margin`` and ``sta
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -50,7 +51,7 @@ def result_from_run(config: PlatoonConfig, run: dict[str, np.ndarray], t_s: floa
         )
     t = run["t"]
     flags = np.where(run["flags"] < 0, 0, run["flags"]).astype(np.int64)
-    tracker = _Tracker(config, t_s)
+    tracker = _Tracker(config, t_s, float(t[-1]) if len(t) else math.inf)
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     tracker.update(t, dt, run["p"], run["v"], run["u"], flags)
     return SimulationResult(

@@ -111,8 +111,12 @@ class _SpecParser:
         return ConfigError(f"{self.config.source}: simulation.{key}: {reason}")
 
     def number(self, value: Any, key: str, *, ge: float | None = None, gt: float | None = None):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
-            raise self.error(key, f"must be a number, got {value!r}")
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float))
+            or not math.isfinite(value)
+        ):
+            raise self.error(key, f"must be a finite number, got {value!r}")
         if gt is not None and not value > gt:
             raise self.error(key, f"must be > {gt:g}, got {value!r}")
         if ge is not None and not value >= ge:

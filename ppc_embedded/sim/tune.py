@@ -201,7 +201,8 @@ def tune(
 ) -> tuple[PlatoonConfig | None, list[dict], Candidate]:
     """Search as in the module doc; returns (config or None if infeasible, evidence, design)."""
     if noise is not None:
-        sensor = dict(config.raw.get("simulation", {}).get("sensor", {}), noise=noise)
+        simulation = config.raw.get("simulation") or {}
+        sensor = {**(simulation.get("sensor") or {}), "noise": noise}
         config = config.replace("simulation", sensor=sensor)
     best = None
     for rules in RULE_LEVELS:
