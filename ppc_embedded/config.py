@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import math
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -138,7 +139,7 @@ class PlatoonConfig:
             return [f"expected {self.vehicles} gaps, got {len(gaps)}"]
         problems = []
         for i, (gap, funnel) in enumerate(zip(gaps, self.funnels, strict=True), start=1):
-            if not (isinstance(gap, (int, float)) and math.isfinite(gap)):
+            if isinstance(gap, bool) or not (isinstance(gap, numbers.Real) and math.isfinite(gap)):
                 problems.append(f"vehicle {i}: gap {gap!r} is not a finite number")
             elif not self.collision_gap < gap < self.connectivity_gap:
                 problems.append(

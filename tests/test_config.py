@@ -92,6 +92,10 @@ def test_check_initial_gaps_assumption_a1():
     assert "vehicle 3" in problems[1]
     assert "expected 3 gaps" in cfg.check_initial_gaps([4.0])[0]
     assert "not a finite number" in cfg.check_initial_gaps([4.0, math.nan, 4.0])[0]
+    assert "not a finite number" in cfg.check_initial_gaps([4.0, True, 4.0])[0]
+    import numpy as np
+
+    assert cfg.check_initial_gaps(list(np.array([4.0, 4.1, 3.9], dtype=np.float32))) == []
     narrow = parse_config(with_("funnel.m_lower", 1.0))  # funnel stricter than A1
     assert "initial funnel" in narrow.check_initial_gaps([2.5, 4.0, 4.0])[0]
 
