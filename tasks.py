@@ -56,20 +56,18 @@ def main(argv: list[str]) -> None:
         for script in sorted((ROOT / "benchmarks").glob("*.py")):
             run(PYTHON, script, *rest)
     elif target == "vcan":
+        # a throwaway QEMU VM with a real SocketCAN vcan0: the CAN HIL subset runs on it while
+        # candump captures the bus, then the capture is decoded with the DBC (an assertion)
         run(
             "bash",
             "hil_tests/vcan_vm/run.sh",
+            "--timeout",
+            "1500",
             "--",
+            "sh",
+            "hil_tests/vcan_vm/ci_can_hil.sh",
             PYTHON,
-            "-m",
-            "pytest",
-            "hil_tests/can",
-            "-m",
-            "vcan",
-            "--can-interface",
-            "socketcan",
-            "--can-channel",
-            "vcan0",
+            "-q",
             *rest,
         )
     else:
