@@ -400,9 +400,8 @@ class VehicleController:
             self.e_p = e_p
             self.rho_p = rho
             self.xi_p = xi
-            if (
-                self._bidirectional
-            ):  # row i of S^T: minus the follower's term, eq. (v_d_bidirectional)
+            if self._bidirectional:
+                # row i of S^T: minus the follower's term, eq. (v_d_bidirectional)
                 rho = performance(tau, 1.0, self._rear_floor, self._rear_decay)
                 e_p = rear_gap - self._rear_desired
                 xi = e_p / rho
