@@ -20,7 +20,7 @@ import numpy as np
 
 from ppc_embedded import load_config
 from ppc_embedded.sim.engine import simulate
-from ppc_embedded.sim.scenario import simulation_spec
+from ppc_embedded.sim.scenario import simulation_spec, with_sensor
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
@@ -52,8 +52,7 @@ def run_case(job: tuple) -> dict:
     config = load_config(CONFIG / name).replace(rate_hz=rate)
     for section, values in overrides.items():
         if section == "sensor":
-            sensor = dict(config.raw.get("simulation", {}).get("sensor", {}), **values)
-            config = config.replace("simulation", sensor=sensor)
+            config = with_sensor(config, **values)
         else:
             config = config.replace(section, **values)
     spec = dataclasses.replace(simulation_spec(config), seed=seed)

@@ -43,6 +43,7 @@ __all__ = [
     "estimate_loops",
     "required_force",
     "run",
+    "simulate_seeds",
 ]
 
 CLEAN_LOOP = 1.5  # g T accepted for a sampled first-order loop (unstable at 2)
@@ -245,6 +246,18 @@ def simulate_seed(job: tuple) -> dict:
     }
 
 
+def simulate_seeds(
+    config: PlatoonConfig, spec: SimulationSpec, seeds: int, jobs: int = 1
+) -> list[dict]:
+    """:func:`simulate_seed` for seeds ``spec.seed .. spec.seed + seeds - 1``, over ``jobs``
+    processes."""
+    work = [(config, spec, spec.seed + k) for k in range(seeds)]
+    if jobs > 1:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            return list(pool.map(simulate_seed, work))
+    return [simulate_seed(job) for job in work]
+
+
 def check_config(
     config: PlatoonConfig,
     *,
@@ -268,12 +281,7 @@ def check_config(
                 f"{config.rate_hz:g} Hz {loop.note}".rstrip()
             )
     if simulate:
-        jobs_list = [(config, spec, spec.seed + k) for k in range(seeds)]
-        if jobs > 1:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
-                report.simulated = list(pool.map(simulate_seed, jobs_list))
-        else:
-            report.simulated = [simulate_seed(job) for job in jobs_list]
+        report.simulated = simulate_seeds(config, spec, seeds, jobs)
         for run in report.simulated:
             if not run["held"]:
                 report.reasons.append(

@@ -36,7 +36,14 @@ from typing import Any
 
 from ppc_embedded.config import ConfigError, PlatoonConfig
 
-__all__ = ["LeaderSpec", "SensorSpec", "SimulationSpec", "VehicleSpec", "simulation_spec"]
+__all__ = [
+    "LeaderSpec",
+    "SensorSpec",
+    "SimulationSpec",
+    "VehicleSpec",
+    "simulation_spec",
+    "with_sensor",
+]
 
 TWO_PI = 2.0 * math.pi
 
@@ -95,6 +102,12 @@ _SECTIONS = {
     "vehicle",
     "sensor",
 }
+
+
+def with_sensor(config: PlatoonConfig, **values: Any) -> PlatoonConfig:
+    """A re-validated copy with ``values`` set in ``simulation.sensor`` (other keys kept)."""
+    simulation = config.raw.get("simulation") or {}
+    return config.replace("simulation", sensor={**(simulation.get("sensor") or {}), **values})
 
 
 def simulation_spec(config: PlatoonConfig) -> SimulationSpec:

@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import yaml
@@ -37,9 +36,9 @@ from ppc_embedded.sim.check import (
     funnel_slope,
     leader_envelope,
     required_force,
-    simulate_seed,
+    simulate_seeds,
 )
-from ppc_embedded.sim.scenario import simulation_spec
+from ppc_embedded.sim.scenario import simulation_spec, with_sensor
 
 __all__ = ["Candidate", "add_arguments", "design", "run", "tune"]
 
@@ -167,15 +166,6 @@ def _smallest_designable(config, rate, u_max, rules: Rules) -> Candidate:
     return design(config, rate, high, u_max, rules)
 
 
-def _evidence(config, seeds, jobs) -> list[dict]:
-    spec = simulation_spec(config)
-    work = [(config, spec, spec.seed + k) for k in range(seeds)]
-    if jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            return list(pool.map(simulate_seed, work))
-    return [simulate_seed(job) for job in work]
-
-
 def _passes(config, runs, margin) -> bool:
     """Funnels held with the margin (with the actuator limit applied), gaps within limits."""
     return all(
@@ -201,9 +191,7 @@ def tune(
 ) -> tuple[PlatoonConfig | None, list[dict], Candidate]:
     """Search as in the module doc; returns (config or None if infeasible, evidence, design)."""
     if noise is not None:
-        simulation = config.raw.get("simulation") or {}
-        sensor = {**(simulation.get("sensor") or {}), "noise": noise}
-        config = config.replace("simulation", sensor=sensor)
+        config = with_sensor(config, noise=noise)
     best = None
     for rules in RULE_LEVELS:
         found = _search(config, rate, rules, limit, margin, seeds, refine, jobs, log)
@@ -226,7 +214,7 @@ def _search(config, rate, rules, limit, margin, seeds, refine, jobs, log):
         if not trial.feasible:
             return trial, None, []
         tuned = _with(config, trial, rate, limit)
-        runs = _evidence(tuned, seeds, jobs)
+        runs = simulate_seeds(tuned, simulation_spec(tuned), seeds, jobs)
         ok = _passes(tuned, runs, margin)
         log(
             f"  {rules}: rho_inf = {rho:.4g} m: {'pass' if ok else 'fail'} (closest "
