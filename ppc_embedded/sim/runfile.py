@@ -42,7 +42,8 @@ def read_run(path: str | Path) -> dict[str, np.ndarray]:
 def result_from_run(config: PlatoonConfig, run: dict[str, np.ndarray], t_s: float = 10.0):
     """A :class:`~ppc_embedded.sim.engine.SimulationResult` of a recorded run (bus or sim):
     the metrics are computed from the recorded samples, so plots and summaries work on it."""
-    from ppc_embedded.sim.engine import SimulationResult, _Tracker
+    from ppc_embedded.sim.engine import SimulationResult
+    from ppc_embedded.sim.metrics import Tracker
     from ppc_embedded.sim.scenario import simulation_spec
 
     if run["p"].shape[1] != config.vehicles + 1:
@@ -51,7 +52,7 @@ def result_from_run(config: PlatoonConfig, run: dict[str, np.ndarray], t_s: floa
         )
     t = run["t"]
     flags = np.where(run["flags"] < 0, 0, run["flags"]).astype(np.int64)
-    tracker = _Tracker(config, t_s, float(t[-1]) if len(t) else math.inf)
+    tracker = Tracker(config, t_s, float(t[-1]) if len(t) else math.inf)
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     tracker.update(t, dt, run["p"], run["v"], run["u"], flags)
     return SimulationResult(
