@@ -26,6 +26,11 @@ COMMANDS = {
     "check": ("ppc_embedded.sim.check", "is a config implementable at its tick rate?"),
     "tune": ("ppc_embedded.sim.tune", "find gains that keep the funnels at a given tick rate"),
     "plot": ("ppc_embedded.sim.cli_plot", "summary and figures of a recorded run (sim or bus)"),
+    "identify": (
+        "ppc_embedded.sim.identify",
+        "fit a vehicle response model from a log or a live step test",
+    ),
+    "campaign": ("ppc_embedded.sim.campaign", "certify a config over many scenarios, on Dask"),
 }
 
 
