@@ -203,6 +203,6 @@ def test_non_finite_command_on_the_bus_is_rejected():
     assert rx.decode(msg) is None and rx.errors["value"] == 1
 
 
-def test_readme_table_is_generated_from_the_dbc():
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    assert markdown_table(CODEC.db) in readme
+def test_docs_table_is_generated_from_the_dbc():
+    page = (ROOT / "docs" / "can.md").read_text(encoding="utf-8")
+    assert markdown_table(CODEC.db) in page
