@@ -4,9 +4,12 @@
     python3 tasks.py demo   # venv + install, then simulate config/paper_pf.yaml (summary, plots)
     python3 tasks.py test   # venv + install, then the whole test suite (unit + HIL)
 
-Other targets: ``lint`` (ruff), ``bench`` (benchmarks), ``vcan`` (CAN HIL tests on a real
-SocketCAN vcan0 inside a throwaway QEMU VM; needs root for apt). The venv is ``.venv`` (or
-``$PPC_VENV``); it is (re)installed when pyproject.toml is newer than its stamp.
+Other targets: ``lint`` (ruff), ``bench`` (benchmarks), ``verdicts`` (``ppc check`` every shipped
+config and write its verdict record beside it), ``install`` (build the wheel, install it with
+one bus extra into fresh venvs outside the checkout, run a plant and nodes from there), ``vcan``
+(CAN HIL tests on a real SocketCAN vcan0 inside a throwaway QEMU VM; needs root for apt). The
+venv is ``.venv`` (or ``$PPC_VENV``); it is (re)installed when pyproject.toml is newer than its
+stamp.
 """
 
 from __future__ import annotations
@@ -36,6 +39,25 @@ def ensure_venv() -> None:
     STAMP.touch()
 
 
+RECORD_VERDICTS = """
+import sys
+from ppc_embedded import load_config
+from ppc_embedded.sim.check import check_config
+from ppc_embedded.verdict import write_verdict
+for path in sys.argv[1:]:
+    config = load_config(path)
+    report = check_config(config, jobs=2)
+    runs = report.simulated
+    margins, seeds = [r["margin"] for r in runs], [r["seed"] for r in runs]
+    evidence = f"ppc check, {len(runs)} seeds"
+    record = write_verdict(
+        config, ok=report.ok, rate_hz=config.rate_hz, margins=margins, seeds=seeds,
+        evidence=evidence,
+    )
+    print(f"{path}: {'OK' if report.ok else 'NO'} -> {record}", flush=True)
+"""
+
+
 def run(*command: object) -> None:
     result = subprocess.run([str(c) for c in command], cwd=ROOT)
     if result.returncode:
@@ -55,6 +77,10 @@ def main(argv: list[str]) -> None:
     elif target == "bench":
         for script in sorted((ROOT / "benchmarks").glob("*.py")):
             run(PYTHON, script, *rest)
+    elif target == "verdicts":
+        run(PYTHON, "-c", RECORD_VERDICTS, *(rest or sorted((ROOT / "config").glob("*.yaml"))))
+    elif target == "install":
+        run("bash", "hil_tests/install/ci_install.sh", PYTHON, *rest)
     elif target == "vcan":
         # a throwaway QEMU VM with a real SocketCAN vcan0: the CAN HIL subset runs on it while
         # candump captures the bus, then the capture is decoded with the DBC (an assertion)
@@ -71,7 +97,8 @@ def main(argv: list[str]) -> None:
             *rest,
         )
     else:
-        sys.exit(f"unknown target {target!r}: use demo, test, lint, bench or vcan")
+        targets = "demo, test, lint, bench, verdicts, install or vcan"
+        sys.exit(f"unknown target {target!r}: use {targets}")
 
 
 if __name__ == "__main__":

@@ -12,7 +12,8 @@
   (the time base for :class:`Freshness`).
 * :class:`Shutdown`: a stop event set by SIGINT/SIGTERM or by a caller, and an ordered list of
   clean-up callbacks run once in reverse order of registration.
-* :func:`startup_check`: ``ppc check`` before a node starts; refuse (default) or warn.
+* :func:`startup_check`: the verdict record of ``ppc check`` before a node starts; refuse
+  (default) or warn.
 
 Nothing here knows about CAN or MAVLink; everything is injectable (clock, sleep) for tests.
 """
@@ -351,39 +352,59 @@ def add_check_arguments(parser) -> None:
         "--check",
         choices=CHECK_POLICIES,
         default="refuse",
-        help="what to do when `ppc check` says the config is not implementable (default refuse)",
+        help="what to do without an OK `ppc check` verdict record for exactly this config "
+        "(default refuse)",
     )
     parser.add_argument(
         "--check-simulate",
         action="store_true",
-        help="also simulate at the tick rate before starting (as `ppc check`; slow on a Pi)",
+        help="run `ppc check` here first and record an OK verdict (needs the sim extra; "
+        "minutes on a Pi)",
     )
 
 
 def startup_check(config, policy: str = "refuse", simulate: bool = False, log=None) -> bool:
-    """Run ``ppc check`` on ``config`` before a node starts; False means: do not start.
+    """The start-up gate: an OK verdict record of ``ppc check`` for this exact config and rate.
 
-    By default only the loop-gain estimate runs (instant); ``simulate`` adds one simulated draw
-    at the configured rate. Every reason is logged; ``policy="warn"`` starts anyway.
+    The record beside the YAML (:mod:`ppc_embedded.verdict`) is verified in milliseconds without
+    numpy; a missing, stale (config changed, other rate, other library version) or NO record
+    refuses the start (False). ``simulate`` first runs the full ``ppc check`` in-process and
+    writes the record when the verdict is OK. ``policy="warn"`` starts anyway.
     """
     import logging
 
-    from ppc_embedded.sim.check import check_config
+    from ppc_embedded.verdict import verify_verdict
 
     log = log or logging.getLogger(__name__)
-    report = check_config(config, seeds=1, simulate=simulate)
-    for warning in report.warnings:
-        log.warning("check: %s", warning)
-    if report.ok:
-        log.info("check: %s is implementable at %g Hz", config.source, config.rate_hz)
+    if simulate:
+        _check_and_record(config, log)
+    verdict = verify_verdict(config)
+    if verdict.ok:
+        log.info("check: %s", verdict.message)
         return True
+    log.error("check: %s", verdict.message)
+    if policy == "warn":
+        log.warning("check: no OK verdict; starting anyway (--check warn)")
+        return True
+    log.error("check: refusing to start (--check warn overrides)")
+    return False
+
+
+def _check_and_record(config, log) -> None:
+    """``ppc check`` with its defaults, in-process; an OK verdict is recorded beside the YAML."""
+    from ppc_embedded.sim.check import check_config
+    from ppc_embedded.verdict import write_verdict
+
+    report = check_config(config)
     for reason in report.reasons:
         log.error("check: %s", reason)
-    if policy == "warn":
-        log.warning("check failed; starting anyway (--check warn)")
-        return True
-    log.error(
-        "check failed: refusing to start (`ppc check %s` explains; --check warn overrides)",
-        config.source,
-    )
-    return False
+    if report.ok:
+        path = write_verdict(
+            config,
+            ok=True,
+            rate_hz=report.rate_hz,
+            margins=[run["margin"] for run in report.simulated],
+            seeds=[run["seed"] for run in report.simulated],
+            evidence=f"ppc check, {len(report.simulated)} seeds (node --check-simulate)",
+        )
+        log.info("check: OK, recorded in %s", path)

@@ -1,4 +1,5 @@
-"""The nodes run `ppc check` at start-up: they refuse a config that fails it, or warn (option)."""
+"""The nodes verify `ppc check`'s verdict record at start-up: no OK record for exactly this config
+and rate -> they refuse (default) or warn (option)."""
 
 from __future__ import annotations
 
@@ -38,7 +39,42 @@ def test_can_node_refuses_a_config_that_fails_the_check(too_slow, caplog):
             ]
         )
     assert code == 3
-    assert "refusing to start" in caplog.text and "needs about" in caplog.text
+    assert "refusing to start" in caplog.text and "no verdict record" in caplog.text
+    assert f"ppc check {too_slow}" in caplog.text  # the command that makes one
+
+
+def test_can_node_refuses_the_config_that_ppc_check_rejects(caplog):
+    """config/ir_robots.yaml: every seed loses its funnel, its record says NO."""
+    with caplog.at_level(logging.ERROR):
+        code = main(
+            [
+                "node",
+                "can",
+                "--config",
+                str(CONFIG / "ir_robots.yaml"),
+                "--vehicle",
+                "1",
+                "--interface",
+                "virtual",
+                "--channel",
+                "ppc-check-no",
+            ]
+        )
+    assert code == 3 and "the verdict is NO" in caplog.text
+
+
+def test_check_simulate_runs_ppc_check_and_records_an_ok_verdict(tmp_path, caplog):
+    from bridges.runtime import startup_check
+    from ppc_embedded.verdict import record_path
+
+    path = tmp_path / "robots.yaml"
+    path.write_text((CONFIG / "ir_robots_50hz.yaml").read_text())
+    config = load_config(path)
+    assert not startup_check(config)
+    with caplog.at_level(logging.INFO):
+        assert startup_check(config, simulate=True)
+    assert record_path(path).exists() and "recorded in" in caplog.text
+    assert startup_check(config)  # from now on without simulating
 
 
 def test_can_node_warns_and_runs_with_check_warn(too_slow, caplog):
@@ -81,7 +117,7 @@ def test_mavlink_node_refuses_a_config_that_fails_the_check(tmp_path, caplog):
                 "udpout:127.0.0.1:9",
             ]
         )
-    assert code == 3 and "refusing to start" in caplog.text
+    assert code == 3 and "refusing to start" in caplog.text and "verdict" in caplog.text
 
 
 def test_tuned_configs_pass_the_startup_check():
