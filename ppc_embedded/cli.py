@@ -11,6 +11,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from ppc_embedded import __version__
+
 # subcommand group -> backend -> module providing add_arguments(parser) and run(args) -> int
 BUS_COMMANDS = {
     "node": {"can": "bridges.can.node", "mavlink": "bridges.mavlink.node"},
@@ -31,6 +33,7 @@ COMMANDS = {
         "fit a vehicle response model from a log or a live step test",
     ),
     "campaign": ("ppc_embedded.sim.campaign", "certify a config over many scenarios, on Dask"),
+    "config": ("ppc_embedded.resources", "list the shipped configs, copy one (with its verdict)"),
 }
 
 
@@ -46,6 +49,7 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
     words = [a for a in argv if not a.startswith("-")]
     chosen = words[:2]
     parser = argparse.ArgumentParser(prog="ppc", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     commands = parser.add_subparsers(dest="command", required=True)
     for name, (module_name, help_text) in COMMANDS.items():
         sub = commands.add_parser(name, help=help_text)

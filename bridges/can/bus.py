@@ -94,7 +94,11 @@ def add_bus_arguments(parser: argparse.ArgumentParser, *, per_vehicle: bool) -> 
         metavar="KEY=VALUE",
         help="extra python-can bus argument, e.g. port=43113 for udp_multicast (repeatable)",
     )
-    parser.add_argument("--dbc", default=None, help="CAN layout (default config/platoon.dbc)")
+    parser.add_argument(
+        "--dbc",
+        default=None,
+        help="CAN layout (default: $PPC_CAN_DBC, else the platoon.dbc shipped in the package)",
+    )
     parser.add_argument(
         "--lockstep",
         action="store_true",
