@@ -24,6 +24,8 @@ from typing import Any, ClassVar
 import can
 import cantools
 
+from ppc_embedded.resources import shipped_path
+
 __all__ = [
     "DEFAULT_DBC",
     "Codec",
@@ -40,9 +42,7 @@ __all__ = [
     "markdown_table",
 ]
 
-DEFAULT_DBC = Path(
-    os.environ.get("PPC_CAN_DBC", Path(__file__).resolve().parents[2] / "config" / "platoon.dbc")
-)
+DEFAULT_DBC = Path(os.environ.get("PPC_CAN_DBC") or shipped_path("platoon.dbc"))
 MAX_NODE = 63
 
 
