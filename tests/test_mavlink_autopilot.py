@@ -1,4 +1,5 @@
-"""The emulated ArduPilot Rover GUIDED behaviour (bridges.mavlink.autopilot), without sockets."""
+"""The emulated ArduPilot Rover GUIDED and PX4 OFFBOARD behaviour (bridges.mavlink.autopilot),
+without sockets."""
 
 from __future__ import annotations
 
@@ -7,10 +8,20 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from bridges.mavlink.autopilot import RoverAutopilot, RoverParams
-from bridges.mavlink.protocol import GUIDED, HOLD, IGNORE_ACCELERATION, setpoint_message
+from bridges.mavlink.autopilot import Px4Autopilot, RoverAutopilot, RoverParams
+from bridges.mavlink.protocol import (
+    GUIDED,
+    HOLD,
+    IGNORE_ACCELERATION,
+    PX4_HOLD,
+    PX4_OFFBOARD,
+    set_mode_params,
+    setpoint_message,
+)
 
 DT = 0.02
+READY = {"init_time": 0.0, "position_time": 0.0}  # an autopilot past its start-up period
+LATE = 20.0  # s after boot: past the default start-up period
 
 
 def command(cmd, *params, target=1):
@@ -19,7 +30,7 @@ def command(cmd, *params, target=1):
 
 
 def guided_armed(**params) -> RoverAutopilot:
-    ap = RoverAutopilot(1, RoverParams(**params))
+    ap = RoverAutopilot(1, RoverParams(**{**READY, **params}))
     ap.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, GUIDED), 0.0)
     ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)
     assert ap.guided and ap.armed
@@ -32,39 +43,70 @@ def drive(ap: RoverAutopilot, t0: float, seconds: float) -> list[float]:
 
 def test_commands_are_acked():
     ap = RoverAutopilot(1)
-    [ack] = ap.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, GUIDED), 0.0)
+    [ack] = ap.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, GUIDED), LATE)
     assert (ack.command, ack.result) == (mavlink.MAV_CMD_DO_SET_MODE, 0)
-    [ack] = ap.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, 99), 0.0)
+    [ack] = ap.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, 99), LATE)
     assert ack.result == mavlink.MAV_RESULT_FAILED
-    [ack] = ap.handle(command(mavlink.MAV_CMD_NAV_TAKEOFF), 0.0)
+    [ack] = ap.handle(command(mavlink.MAV_CMD_NAV_TAKEOFF), LATE)
     assert ack.result == mavlink.MAV_RESULT_UNSUPPORTED
-    assert ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=2), 0.0) == []
+    assert ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, target=2), LATE) == []
     assert not ap.armed
-    [ack] = ap.handle(mavlink.MAVLink_set_mode_message(1, 1, HOLD), 0.0)
+    [ack] = ap.handle(mavlink.MAVLink_set_mode_message(1, 1, HOLD), LATE)
     assert ap.mode == HOLD and ack.result == 0
+
+
+def test_startup_period_refuses_arming_then_guided():
+    """Like ArduPilot at power-up: arming FAILED + STATUSTEXT, then GUIDED until a position."""
+    ap = RoverAutopilot(1, RoverParams(init_time=3.0, position_time=10.0))
+    arm = command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    text, ack = ap.handle(arm, 1.0)
+    assert text.get_type() == "STATUSTEXT" and text.text == "Arm: System not initialised"
+    assert ack.result == mavlink.MAV_RESULT_FAILED and not ap.armed
+    [ack] = ap.handle(arm, 3.0)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and ap.armed
+    guided = command(mavlink.MAV_CMD_DO_SET_MODE, 1, GUIDED)
+    text, ack = ap.handle(guided, 9.9)
+    assert ack.result == mavlink.MAV_RESULT_FAILED and text.text == "Flight mode change failed"
+    assert not ap.guided and ap.denied == 2
+    text, ack = ap.handle(mavlink.MAVLink_set_mode_message(1, 1, GUIDED), 9.9)  # same for SET_MODE
+    assert ack.result == mavlink.MAV_RESULT_FAILED
+    [ack] = ap.handle(guided, 10.0)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and ap.guided
+    never = RoverAutopilot(1, RoverParams(position_time=math.inf))
+    assert never.handle(guided, 1e6)[-1].result == mavlink.MAV_RESULT_FAILED
 
 
 def test_message_interval():
     ap = RoverAutopilot(1)
     att = mavlink.MAVLINK_MSG_ID_ATTITUDE
-    assert ap.intervals[att] == 1.0  # 1 Hz until asked
+    assert ap.intervals == {
+        mavlink.MAVLINK_MSG_ID_ATTITUDE: 1.0,  # SRx_EXTRA1
+        mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1.0,  # SRx_POSITION
+        mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR: 1.0,  # SRx_EXTRA3
+    }  # the stock rates until asked
     [ack] = ap.handle(command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, att, 20000), 0.0)
-    assert ack.result == 0 and ap.intervals[att] == pytest.approx(0.02)
+    assert ack.result == mavlink.MAV_RESULT_DENIED and ap.intervals[att] == 1.0  # as SITL
+    [ack] = ap.handle(command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, att, 50000), 0.0)
+    assert ack.result == 0 and ap.intervals[att] == pytest.approx(0.05)
     ap.handle(command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, att, -1), 0.0)
     assert ap.intervals[att] == math.inf
     ap.handle(command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, att, 0), 0.0)
     assert ap.intervals[att] == 1.0
-    [ack] = ap.handle(command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 20000), 0.0)
+    [ack] = ap.handle(command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 50000), 0.0)
     assert ack.result == mavlink.MAV_RESULT_DENIED
+    fast = RoverAutopilot(1, RoverParams(min_interval=0.02))
+    [ack] = fast.handle(command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, att, 20000), 0.0)
+    assert ack.result == 0 and fast.intervals[att] == pytest.approx(0.02)
 
 
-def test_setpoints_ignored_outside_guided_without_origin_or_for_others():
+def test_setpoints_ignored_outside_guided_without_position_or_for_others():
     ap = RoverAutopilot(1)
-    ap.handle(setpoint_message(1, 1, 0, 0.3), 0.0)
+    ap.handle(setpoint_message(1, 1, 0, 0.3), LATE)
     assert (ap.accepted, ap.ignored) == (0, 1)
-    no_origin = guided_armed(has_origin=False)
-    no_origin.handle(setpoint_message(1, 1, 0, 0.3), 0.0)
-    assert no_origin.ignored == 1 and drive(no_origin, 0.0, 0.1)[-1] == 0.0
+    no_position = guided_armed()
+    no_position.params = RoverParams(position_time=math.inf)  # the EKF lost its position
+    no_position.handle(setpoint_message(1, 1, 0, 0.3), 0.0)
+    assert no_position.ignored == 1 and drive(no_position, 0.0, 0.1)[-1] == 0.0
     other = guided_armed()
     other.handle(setpoint_message(2, 1, 0, 0.3), 0.0)
     assert (other.accepted, other.ignored) == (0, 0)
@@ -126,3 +168,47 @@ def test_leaving_guided_forgets_the_target():
 def test_params_validated():
     with pytest.raises(ValueError, match="wp_speed"):
         RoverParams(wp_speed=0.0)
+    with pytest.raises(ValueError, match="init_time"):
+        RoverParams(init_time=-1.0)
+    with pytest.raises(ValueError, match="position_time"):
+        RoverParams(position_time=math.nan)
+    with pytest.raises(ValueError, match="min_interval"):
+        RoverParams(min_interval=0.0)
+
+
+def px4_mode(mode: int):
+    return command(mavlink.MAV_CMD_DO_SET_MODE, *set_mode_params(mode))
+
+
+def stream(ap: RoverAutopilot, t0: float, seconds: float, period: float = 0.05) -> float:
+    """Set-points addressed to ``ap`` every ``period`` s; returns the time after the last."""
+    n = round(seconds / period)
+    for k in range(n):
+        ap.handle(setpoint_message(1, 1, 0, 0.3), t0 + k * period)
+        ap.update(t0 + k * period, period)
+    return t0 + n * period
+
+
+def test_px4_offboard_needs_a_setpoint_stream_first_and_leaves_when_it_stops():
+    ap = Px4Autopilot(1, RoverParams(**READY))
+    ap.handle(command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1), 0.0)
+    assert ap.autopilot_type == mavlink.MAV_AUTOPILOT_PX4 and ap.custom_mode == 1 << 16
+    _, ack = ap.handle(px4_mode(PX4_OFFBOARD), 0.0)
+    assert ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED and not ap.guided
+    t = stream(ap, 0.0, 0.9)  # 20 Hz, but for less than offboard_warmup = 1 s
+    assert ap.handle(px4_mode(PX4_OFFBOARD), t)[-1].result != mavlink.MAV_RESULT_ACCEPTED
+    t = stream(ap, t, 0.2)
+    [ack] = ap.handle(px4_mode(PX4_OFFBOARD), t)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and ap.guided
+    t = stream(ap, t, 1.0)
+    assert ap.guided and ap.accepted > 0
+    assert ap.update(t + 0.9, DT) > 0  # still driving 0.9 s after the last set-point
+    ap.update(t + 1.0, DT)
+    assert ap.mode == PX4_HOLD and not ap.guided  # offboard loss: HOLD
+    assert ap.update(t + 1.1, DT) == 0.0
+
+
+def test_px4_offboard_refused_below_2_hz():
+    ap = Px4Autopilot(1, RoverParams(**READY))
+    t = stream(ap, 0.0, 5.0, period=0.6)
+    assert ap.handle(px4_mode(PX4_OFFBOARD), t - 0.6)[-1].result != mavlink.MAV_RESULT_ACCEPTED

@@ -133,7 +133,7 @@ def test_is_guided():
 def test_parse_mode():
     assert p.parse_mode("guided") == 15
     assert p.parse_mode("4") == 4
-    with pytest.raises(ValueError, match="unknown Rover mode"):
+    with pytest.raises(ValueError, match="unknown mode"):
         p.parse_mode("LAND")
 
 

@@ -4,10 +4,17 @@ What a companion computer meets on a real Rover, and this class reproduces:
 
 * modes by number (MANUAL 0 at boot, HOLD 4, GUIDED 15, ...), changed by ``MAV_CMD_DO_SET_MODE``
   or ``SET_MODE``; arming by ``MAV_CMD_COMPONENT_ARM_DISARM``; every command is ACKed;
-* ``MAV_CMD_SET_MESSAGE_INTERVAL`` (511) sets a stream's rate; the streams start at 1 Hz, as
-  autopilots often default to, so a node that does not ask gets 1 Hz data;
+* a start-up period, as a real autopilot has after power-up: until ``init_time`` s after boot
+  arming is refused (``MAV_RESULT_FAILED`` and STATUSTEXT "Arm: System not initialised"), and
+  until ``position_time`` (the EKF has a position and an origin) GUIDED is refused
+  (``MAV_RESULT_FAILED``, "Flight mode change failed") and set-points are ignored;
+* ``MAV_CMD_SET_MESSAGE_INTERVAL`` (511) sets a stream's rate; an interval shorter than
+  ``min_interval`` is denied (``MAV_RESULT_DENIED``: Rover SITL denies 20 ms, accepts 50 ms);
+  0 restores the stock rate, -1 stops the stream. The stock rates are ArduPilot Rover's
+  ``SRx_`` defaults: 1 Hz for POSITION (LOCAL_POSITION_NED), EXTRA1 (ATTITUDE) and EXTRA3
+  (DISTANCE_SENSOR), so a node that does not ask gets 1 Hz data;
 * ``SET_POSITION_TARGET_LOCAL_NED`` is ignored unless the mode is GUIDED, the vehicle has a
-  position origin and it is addressed to this system; body frames (BODY_NED, BODY_OFFSET_NED)
+  position and it is addressed to this system; body frames (BODY_NED, BODY_OFFSET_NED)
   are rotated by the heading; the set-point must ignore position and acceleration, and then:
 
   - yaw and yaw_rate ignored: steer to the velocity's course at ``|v|``, so a negative body vx
@@ -20,6 +27,12 @@ What a companion computer meets on a real Rover, and this class reproduces:
 
 * speed is capped by ``WP_SPEED``; 3 s after the last accepted set-point the rover stops;
   disarmed or outside GUIDED it does not move.
+
+:class:`Px4Autopilot` replaces the modes with PX4's (main mode in bits 16..23 of custom_mode):
+OFFBOARD is accepted only after set-points have streamed at more than 2 Hz for
+``offboard_warmup`` s, and left for HOLD (AUTO LOITER) ``offboard_loss`` s after they stop.
+The speed dynamics are not here: the plant applies the returned target through
+:mod:`ppc_embedded.sim.models`.
 """
 
 from __future__ import annotations
@@ -31,13 +44,25 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from bridges.mavlink.protocol import (
     GUIDED,
+    PX4_HOLD,
+    PX4_OFFBOARD,
     ROVER_MODES,
     decode_type_mask,
+    px4_custom_mode,
+    statustext_message,
 )
 
-__all__ = ["STREAMS", "RoverAutopilot", "RoverParams"]
+__all__ = [
+    "PX4_HOLD",
+    "PX4_MANUAL",
+    "PX4_OFFBOARD",
+    "STREAMS",
+    "Px4Autopilot",
+    "RoverAutopilot",
+    "RoverParams",
+]
 
-#: Messages the emulated autopilot streams, with their boot-time interval [s].
+#: Messages the emulated autopilot streams, with their stock interval [s] (SRx_ = 1 Hz).
 STREAMS = {
     mavlink.MAVLINK_MSG_ID_ATTITUDE: 1.0,
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 1.0,
@@ -56,13 +81,34 @@ class RoverParams:
     turn_rate: float = math.radians(90.0)  # max turn rate [rad/s] (ATC_STR_RAT_MAX)
     setpoint_timeout: float = 3.0  # s after the last set-point, the rover stops
     pivot_angle: float = math.radians(30.0)  # heading error above which it turns on the spot
-    has_origin: bool = True  # EKF origin set (GPS fix or SET_GPS_GLOBAL_ORIGIN)
+    init_time: float = 3.0  # s after boot before arming is possible ("System not initialised")
+    position_time: float = (
+        10.0  # s after boot before the EKF has a position and origin (inf: never)
+    )
+    min_interval: float = 0.05  # fastest stream interval SET_MESSAGE_INTERVAL accepts [s]
+    offboard_warmup: float = 1.0  # PX4: s of > 2 Hz set-points before OFFBOARD is accepted
+    offboard_loss: float = (
+        1.0  # PX4: s without set-points before it leaves OFFBOARD (COM_OF_LOSS_T)
+    )
 
     def __post_init__(self) -> None:
-        for name in ("wp_speed", "turn_rate", "setpoint_timeout", "pivot_angle"):
+        for name in (
+            "wp_speed",
+            "turn_rate",
+            "setpoint_timeout",
+            "pivot_angle",
+            "min_interval",
+            "offboard_loss",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        for name in ("init_time", "offboard_warmup"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if math.isnan(self.position_time) or self.position_time < 0:
+            raise ValueError(f"position_time must be >= 0 (inf: never), got {self.position_time!r}")
 
 
 def _wrap(angle: float) -> float:
@@ -80,7 +126,10 @@ class _Target:
 
 @dataclass
 class RoverAutopilot:
-    """One rover's flight-control state; :meth:`handle` a message, :meth:`update` each step."""
+    """One rover's flight-control state; :meth:`handle` a message, :meth:`update` each step.
+
+    Times ``t`` are seconds since the autopilot booted (the plant's time).
+    """
 
     sysid: int
     params: RoverParams = field(default_factory=RoverParams)
@@ -88,14 +137,26 @@ class RoverAutopilot:
     armed: bool = False
     heading: float = 0.0  # yaw [rad], 0 = along the track (north)
     accepted: int = 0  #: set-points acted upon
-    ignored: int = 0  #: set-points dropped (wrong mode, no origin, unsupported mask/frame)
+    ignored: int = 0  #: set-points dropped (wrong mode, no position, unsupported mask/frame)
     last_setpoint_ms: int = -1  #: time_boot_ms of the newest set-point addressed to us (any)
     intervals: dict[int, float] = field(default_factory=lambda: dict(STREAMS))
+    denied: int = 0  #: commands refused (FAILED, DENIED, TEMPORARILY_REJECTED)
     _target: _Target | None = None
+
+    autopilot_type = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
 
     @property
     def guided(self) -> bool:
+        """Takes external set-points (ArduPilot: GUIDED)."""
         return self.mode == GUIDED
+
+    @property
+    def custom_mode(self) -> int:
+        """HEARTBEAT.custom_mode."""
+        return self.mode
+
+    def has_position(self, t: float) -> bool:
+        return t >= self.params.position_time
 
     # --- inbound -------------------------------------------------------------------------------
     def handle(self, msg: mavlink.MAVLink_message, t: float) -> list[mavlink.MAVLink_message]:
@@ -104,44 +165,69 @@ class RoverAutopilot:
         if kind == "COMMAND_LONG":
             if msg.target_system not in (0, self.sysid):
                 return []
-            result = self._command(msg)
-            return [mavlink.MAVLink_command_ack_message(msg.command, result, 0, 0, 0, 0)]
+            result, text = self._command(msg, t)
+            return self._ack(msg.command, result, text)
         if kind == "SET_MODE":
             if msg.target_system != self.sysid:
                 return []
-            result = self._set_mode(msg.custom_mode)
-            return [mavlink.MAVLink_command_ack_message(mavlink.MAVLINK_MSG_ID_SET_MODE, result)]
+            result, text = self._set_mode(msg.custom_mode, t)
+            return self._ack(mavlink.MAVLINK_MSG_ID_SET_MODE, result, text)
         if kind == "SET_POSITION_TARGET_LOCAL_NED" and msg.target_system == self.sysid:
             self.last_setpoint_ms = msg.time_boot_ms
+            self._setpoint_arrived(t)
             if self._setpoint(msg, t):
                 self.accepted += 1
             else:
                 self.ignored += 1
         return []
 
-    def _command(self, msg: mavlink.MAVLink_command_long_message) -> int:
+    def _ack(self, command: int, result: int, text: str | None) -> list[mavlink.MAVLink_message]:
+        replies = []
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            self.denied += 1
+        if text is not None:
+            replies.append(statustext_message(mavlink.MAV_SEVERITY_CRITICAL, text))
+        replies.append(mavlink.MAVLink_command_ack_message(command, result, 0, 0, 0, 0))
+        return replies
+
+    def _command(
+        self, msg: mavlink.MAVLink_command_long_message, t: float
+    ) -> tuple[int, str | None]:
+        """(MAV_RESULT, STATUSTEXT or None) of one COMMAND_LONG."""
         if msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             if msg.param1 not in (0.0, 1.0):
-                return mavlink.MAV_RESULT_DENIED
+                return mavlink.MAV_RESULT_DENIED, None
+            if msg.param1 == 1.0 and t < self.params.init_time:
+                return mavlink.MAV_RESULT_FAILED, "Arm: System not initialised"
             self.armed = msg.param1 == 1.0
             if not self.armed:
                 self._target = None
-            return mavlink.MAV_RESULT_ACCEPTED
+            return mavlink.MAV_RESULT_ACCEPTED, None
         if msg.command == mavlink.MAV_CMD_DO_SET_MODE:
             if not int(msg.param1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-                return mavlink.MAV_RESULT_DENIED
-            return self._set_mode(int(msg.param2))
+                return mavlink.MAV_RESULT_DENIED, None
+            return self._set_mode(self._requested_mode(msg), t)
         if msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(int(msg.param1), msg.param2)
-        return mavlink.MAV_RESULT_UNSUPPORTED
+            return self._set_interval(int(msg.param1), msg.param2), None
+        return mavlink.MAV_RESULT_UNSUPPORTED, None
 
-    def _set_mode(self, mode: int) -> int:
+    @staticmethod
+    def _requested_mode(msg: mavlink.MAVLink_command_long_message) -> int:
+        """The custom_mode a DO_SET_MODE asks for (ArduPilot: param2)."""
+        return int(msg.param2)
+
+    def _set_mode(self, mode: int, t: float) -> tuple[int, str | None]:
         if mode not in ROVER_MODES.values():
-            return mavlink.MAV_RESULT_FAILED
+            return mavlink.MAV_RESULT_FAILED, None
+        if mode == GUIDED and not self.has_position(t):  # Mode::enter(): requires_position()
+            return mavlink.MAV_RESULT_FAILED, "Flight mode change failed"
+        self._enter(mode)
+        return mavlink.MAV_RESULT_ACCEPTED, None
+
+    def _enter(self, mode: int) -> None:
         if mode != self.mode:
             self._target = None  # entering GUIDED starts stopped, leaving it forgets the target
         self.mode = mode
-        return mavlink.MAV_RESULT_ACCEPTED
 
     def _set_interval(self, msg_id: int, interval_us: float) -> int:
         if msg_id not in STREAMS or not math.isfinite(interval_us):
@@ -150,12 +236,17 @@ class RoverAutopilot:
             self.intervals[msg_id] = STREAMS[msg_id]
         elif interval_us < 0:
             self.intervals[msg_id] = math.inf  # -1: stop the stream
+        elif interval_us < self.params.min_interval * 1e6 - 0.5:
+            return mavlink.MAV_RESULT_DENIED  # faster than the autopilot's loop streams
         else:
             self.intervals[msg_id] = interval_us * 1e-6
         return mavlink.MAV_RESULT_ACCEPTED
 
+    def _setpoint_arrived(self, t: float) -> None:
+        """Hook for autopilots that watch the set-point stream itself (PX4)."""
+
     def _setpoint(self, msg: mavlink.MAVLink_set_position_target_local_ned_message, t: float):
-        if not (self.guided and self.params.has_origin):
+        if not (self.guided and self.has_position(t)):
             return False
         used = decode_type_mask(msg.type_mask)
         if used.position or used.acceleration or not used.velocity or (used.yaw and used.yaw_rate):
@@ -201,3 +292,62 @@ class RoverAutopilot:
         error = _wrap(target.angle - self.heading)
         self.heading = _wrap(self.heading + max(-max_turn, min(max_turn, error)))
         return 0.0 if abs(error) > p.pivot_angle else speed
+
+
+PX4_MANUAL = px4_custom_mode(1)
+_PX4_MODES = {PX4_MANUAL, PX4_OFFBOARD, PX4_HOLD, px4_custom_mode(3)}  # + POSCTL
+_PX4_MIN_RATE_GAP = 0.5  # s: set-points must come faster than 2 Hz
+
+
+@dataclass
+class Px4Autopilot(RoverAutopilot):
+    """PX4 rover, for the node's PX4 path: OFFBOARD modes, set-point stream checks.
+
+    ``mode`` holds PX4's custom_mode (main mode << 16 | sub mode << 24).
+    ``MAV_CMD_DO_SET_MODE``: param2 main mode, param3 sub mode. OFFBOARD is refused
+    (``MAV_RESULT_TEMPORARILY_REJECTED``) until set-points addressed to it have arrived with no
+    gap of 0.5 s or more for ``offboard_warmup`` s; in OFFBOARD, ``offboard_loss`` s without a
+    set-point switch it to HOLD (AUTO LOITER), before ArduPilot's 3 s timeout would.
+    """
+
+    mode: int = PX4_MANUAL
+    _stream_since: float | None = None
+    _last_arrival: float = -math.inf
+
+    autopilot_type = mavlink.MAV_AUTOPILOT_PX4
+
+    @property
+    def guided(self) -> bool:
+        return self.mode == PX4_OFFBOARD
+
+    @staticmethod
+    def _requested_mode(msg: mavlink.MAVLink_command_long_message) -> int:
+        return px4_custom_mode(int(msg.param2), int(msg.param3))
+
+    def _set_mode(self, mode: int, t: float) -> tuple[int, str | None]:
+        if mode not in _PX4_MODES:
+            return mavlink.MAV_RESULT_FAILED, None
+        if mode == PX4_OFFBOARD and not self._streaming(t, self.params.offboard_warmup):
+            return (
+                mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
+                "Switching to Offboard is currently not available",
+            )
+        self._enter(mode)
+        return mavlink.MAV_RESULT_ACCEPTED, None
+
+    def _streaming(self, t: float, duration: float) -> bool:
+        """Set-points at > 2 Hz for at least ``duration`` s up to ``t``."""
+        fresh = t - self._last_arrival < _PX4_MIN_RATE_GAP
+        return (
+            fresh and self._stream_since is not None and t - self._stream_since >= duration - 1e-9
+        )
+
+    def _setpoint_arrived(self, t: float) -> None:
+        if self._stream_since is None or t - self._last_arrival >= _PX4_MIN_RATE_GAP:
+            self._stream_since = t
+        self._last_arrival = t
+
+    def update(self, t: float, dt: float) -> float:
+        if self.guided and t - self._last_arrival >= self.params.offboard_loss:
+            self._enter(PX4_HOLD)  # offboard loss failsafe
+        return super().update(t, dt)

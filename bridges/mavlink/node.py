@@ -7,17 +7,26 @@ v_d_bidirectional, kinematic mode) -> ``SET_POSITION_TARGET_LOCAL_NED`` (body fr
 only, yaw_rate = 0 so that a negative v_d reverses) at the controller rate.
 
 The node heartbeats at 1 Hz, watches the autopilot's heartbeat (mode, armed), asks for its
-streams with ``MAV_CMD_SET_MESSAGE_INTERVAL`` whenever the autopilot (re)appears, and only
-arms or changes mode when told to (``--arm``, ``--set-mode``). States, each tick:
+streams with ``MAV_CMD_SET_MESSAGE_INTERVAL`` whenever the autopilot (re)appears (a denied
+interval falls back to the next slower one of :data:`INTERVAL_LADDER_MS`), and only arms or
+changes mode when told to (``--arm``, ``--set-mode``): those requests are retried with
+back-off (0.5 s doubling to 4 s), each refusal reported, until accepted or until their
+deadline (``--arm-deadline``, ``--mode-deadline``). States, each tick:
 
 * ``waiting``: no autopilot heartbeat yet (nothing is sent but heartbeats);
 * ``lost``: heartbeat older than ``heartbeat_timeout``: zero velocity;
 * ``standby``: not armed or not in GUIDED/OFFBOARD: zero velocity (PX4 needs the stream before
   OFFBOARD), the controller is reset and re-engages, after checking Assumption A1 and
-  eq. (pp_t_zero) on the measured gaps, when the vehicle is armed in GUIDED again;
+  eq. (pp_t_zero) on the measured gaps, and that DISTANCE_SENSOR and LOCAL_POSITION_NED
+  arrive at the rate the config needs (:func:`required_input_rates`), when the vehicle is
+  armed in GUIDED again;
 * ``active``: the controller's v_d (its own guards hold and time out inputs, eq. by eq.);
 * ``fault``: a funnel violation, or a sensor timeout with ``failsafe_hold``: zero velocity,
-  then HOLD if ``failsafe_hold``; latched until the operator leaves GUIDED or disarms.
+  then HOLD if ``failsafe_hold``. Latched: it is cleared only by the operator, either with
+  ``MAV_CMD_USER_1`` sent to the node (system ``source_system``, component
+  ``source_component``) or by putting the vehicle back into GUIDED/OFFBOARD, armed, after it
+  was out of it (disarmed or another mode, whoever changed it); a cleared fault is reported,
+  and the node re-engages only after the start-up checks.
 
 Every change of state and every fault is logged and sent as STATUSTEXT.
 """
@@ -40,14 +49,17 @@ from bridges.mavlink.link import Link
 from bridges.mavlink.protocol import (
     BODY_FRAMES,
     HOLD,
+    PX4_HOLD,
     add_signing_arguments,
     check_lockstep_rate,
     forward_speed,
     is_guided,
     mode_name,
+    mode_reached,
     parse_mode,
     parse_orientation,
     range_m,
+    set_mode_params,
     setpoint_message,
     signing_key_from,
     statustext_message,
@@ -63,7 +75,15 @@ from bridges.runtime import (
 from ppc_embedded import PlatoonConfig, Status, load_config
 from ppc_embedded.config import ConfigError
 
-__all__ = ["MavlinkNode", "NodeOptions", "TickRecord", "add_arguments", "run"]
+__all__ = [
+    "MavlinkNode",
+    "NodeOptions",
+    "NodeRunCsv",
+    "TickRecord",
+    "add_arguments",
+    "required_input_rates",
+    "run",
+]
 
 log = logging.getLogger(__name__)
 CLOCKS = ("realtime", "lockstep")
@@ -72,8 +92,20 @@ STREAM_IDS = (
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
     mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR,
 )
-RETRY_PERIOD = 1.0  # s of wall time between two attempts of a command
-MAX_ATTEMPTS = 5
+STATES = ("waiting", "lost", "standby", "active", "fault")  # index = the CSV's state code
+RETRY_PERIOD = 1.0  # s (driver time) to wait for an ACK, or for the heartbeat to show the change
+MAX_ATTEMPTS = 5  # unanswered stream requests before giving up on a stream
+BACKOFF_FIRST = 0.5  # s after the first refusal of an arm / mode request ...
+BACKOFF_MAX = 4.0  # ... doubling up to this
+#: Stream intervals tried, fastest first, after the control period is denied [ms].
+INTERVAL_LADDER_MS = (10, 20, 25, 40, 50, 100, 200, 250, 500, 1000)
+INPUT_RATE_TOLERANCE = 0.9  # engage only if inputs arrive at >= 90% of the rate needed
+RATE_WINDOW = 11  # arrivals per input over which the rate is measured
+_REFUSALS = {
+    mavlink.MAV_RESULT_DENIED,
+    mavlink.MAV_RESULT_FAILED,
+    mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
+}
 _NON_VEHICLES = {
     mavlink.MAV_TYPE_GCS,
     mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
@@ -99,6 +131,8 @@ class NodeOptions:
     set_mode: int | None = None
     failsafe_hold: bool = False
     heartbeat_timeout: float = 1.5  # s; heartbeats come at 1 Hz
+    arm_deadline: float = 120.0  # s of retrying --arm before giving up
+    mode_deadline: float = 120.0  # s of retrying --set-mode before giving up
     reversing: bool = True
     frame: int = mavlink.MAV_FRAME_BODY_NED
     signing_key: bytes | None = field(default=None, repr=False)
@@ -106,8 +140,10 @@ class NodeOptions:
     def __post_init__(self) -> None:
         if self.clock not in CLOCKS:
             raise ValueError(f"clock must be one of {CLOCKS}, got {self.clock!r}")
-        if not (math.isfinite(self.heartbeat_timeout) and self.heartbeat_timeout > 0):
-            raise ValueError("heartbeat_timeout must be finite and > 0")
+        for name in ("heartbeat_timeout", "arm_deadline", "mode_deadline"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -122,13 +158,16 @@ class TickRecord:
     command: float
     flags: int
     margin: float
+    position: float | None = None  # along the heading, LOCAL_POSITION_NED [m]
 
 
 class _Command:
-    """A COMMAND_LONG, re-sent every RETRY_PERIOD until it succeeds, at most MAX_ATTEMPTS times.
+    """A COMMAND_LONG in flight; the node's housekeeping decides what an answer means.
 
     It succeeds when ``achieved()`` holds (e.g. the heartbeat shows the new mode) or, without
-    ``achieved``, when it is ACKed as accepted; any other ACK result fails it at once.
+    ``achieved``, when it is ACKed as accepted. ``deadline`` (s) makes it persistent: refusals
+    are retried with back-off until then (arm, mode); without one an unanswered command is
+    re-sent every RETRY_PERIOD, at most MAX_ATTEMPTS times (streams).
     """
 
     def __init__(
@@ -137,28 +176,51 @@ class _Command:
         command: int,
         params: tuple[float, ...],
         achieved: Callable[[], bool] | None = None,
+        deadline: float | None = None,
     ) -> None:
         self.name = name
         self.command = command
         self.params = params + (0.0,) * (7 - len(params))
         self.achieved = achieved
+        self.deadline = deadline
         self.attempts = 0
+        self.started: float | None = None  # time of the first attempt
         self.next_try = -math.inf
-        self.result: int | None = None  # last COMMAND_ACK result
+        self.result: int | None = None  # COMMAND_ACK result of the current attempt
+        self.last_result: int | None = None  # the latest answer of any attempt
 
-    def outcome(self) -> str:
-        """``done``, ``failed`` or ``pending``."""
-        if self.achieved is not None and self.achieved():
-            return "done"
-        if self.result not in (None, mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS):
-            return "failed"
-        if self.achieved is None and self.result == mavlink.MAV_RESULT_ACCEPTED:
-            return "done"
-        return "failed" if self.attempts >= MAX_ATTEMPTS and self.next_try <= _wall() else "pending"
+    def done(self) -> bool:
+        if self.achieved is not None:
+            return self.achieved()
+        return self.result == mavlink.MAV_RESULT_ACCEPTED
 
 
-def _wall() -> float:
-    return time.monotonic()
+def _result_name(result: int | None) -> str:
+    if result is None:
+        return "no answer"
+    entry = mavlink.enums["MAV_RESULT"].get(result)
+    return entry.name.removeprefix("MAV_RESULT_") if entry else f"result {result}"
+
+
+def required_input_rates(config: PlatoonConfig) -> dict[str, float]:
+    """The input rates [Hz] a config was certified with (``ppc check`` simulates them):
+    gaps at ``simulation.sensor.rate_hz`` (if set, else every tick), speed every tick."""
+    rate = config.rate_hz
+    simulation = config.raw.get("simulation") or {}
+    sensor = simulation.get("sensor") or {} if isinstance(simulation, dict) else {}
+    gap_rate = sensor.get("rate_hz") if isinstance(sensor, dict) else None
+    if gap_rate is not None:
+        if (
+            isinstance(gap_rate, bool)
+            or not isinstance(gap_rate, (int, float))
+            or not (math.isfinite(gap_rate) and gap_rate > 0)
+        ):
+            raise ConfigError(
+                f"{config.source}: simulation.sensor.rate_hz: must be a number > 0, "
+                f"got {gap_rate!r}"
+            )
+        rate = min(rate, float(gap_rate))
+    return {"front": rate, "rear": rate, "speed": config.rate_hz}
 
 
 class MavlinkNode(Background):
@@ -186,6 +248,9 @@ class MavlinkNode(Background):
         self.bidirectional = self.controller.rear is not None
         stale = 3.0 / config.rate_hz  # a sample stays fresh for 3 control periods
         self.inputs = Freshness({"front": stale, "rear": stale, "speed": stale, "yaw": stale})
+        self.input_rates_needed = required_input_rates(config)
+        self._arrivals = {name: deque(maxlen=RATE_WINDOW) for name in self.input_rates_needed}
+        self.position: float | None = None  # along the heading [m]
         self.link = Link(
             options.url,
             source_system=options.source_system,
@@ -205,6 +270,9 @@ class MavlinkNode(Background):
         self.last_heartbeat = -math.inf  # driver time
         self.state = "waiting"
         self.fault: str | None = None
+        self._out_of_control = False  # the vehicle left GUIDED / was disarmed since the fault
+        self._clear_requested = False  # MAV_CMD_USER_1 received
+        self.stream_intervals: dict[int, float] = {}  #: accepted interval per stream [s]
         self.engaged_at: float | None = None
         self.last_command = 0.0
         self.ticks = 0
@@ -213,6 +281,7 @@ class MavlinkNode(Background):
         self._reported: set[str] = set()
         self._engage_refused: str | None = None
         self._commands: list[_Command] = []
+        self._autopilot_text: str | None = None  # its last STATUSTEXT (why it refused)
         self._startup_done = False
         self._next_heartbeat = -math.inf
         self._t0 = time.monotonic()
@@ -227,6 +296,9 @@ class MavlinkNode(Background):
         if kind == "HEARTBEAT":
             self._heartbeat(msg, src)
             return
+        if kind == "COMMAND_LONG":  # from a GCS (any system), addressed to this node
+            self._operator_command(msg)
+            return
         if src != self.target_system:
             return  # another system (GCS, other rovers on a shared link)
         now = self._now()
@@ -236,22 +308,59 @@ class MavlinkNode(Background):
             )
             value = gap if math.isfinite(gap) else None
             if msg.orientation == mavlink.MAV_SENSOR_ROTATION_NONE:
-                self.inputs.update("front", value, now)
+                self._input("front", value, now)
             elif msg.orientation == self.options.rear_orientation:
-                self.inputs.update("rear", value, now)
+                self._input("rear", value, now)
         elif kind == "ATTITUDE":
             self.inputs.update("yaw", msg.yaw if math.isfinite(msg.yaw) else None, now)
         elif kind == "LOCAL_POSITION_NED":
             yaw = self.inputs.get("yaw", now)
             speed = math.nan if yaw is None else forward_speed(msg.vx, msg.vy, yaw)
-            self.inputs.update("speed", speed if math.isfinite(speed) else None, now)
+            self._input("speed", speed if math.isfinite(speed) else None, now)
+            # the same projection of the position: the along-track coordinate on a straight track
+            along = math.nan if yaw is None else forward_speed(msg.x, msg.y, yaw)
+            self.position = along if math.isfinite(along) else None
         elif kind == "COMMAND_ACK":
             if self._commands and self._commands[0].command == msg.command:
                 self._commands[0].result = msg.result
         elif kind == "STATUSTEXT":
+            self._autopilot_text = msg.text
             log.info("autopilot %d: %s", src, msg.text)
         elif kind == "SYSTEM_TIME" and isinstance(self.driver, LockStepDriver):
             self.driver.sync(round(msg.time_boot_ms * self.rate_hz / 1000.0))
+
+    def _input(self, name: str, value: float | None, now: float) -> None:
+        self.inputs.update(name, value, now)
+        self._arrivals[name].append(now)
+
+    def input_rate(self, name: str) -> float:
+        """Measured arrival rate [Hz] of an input over its last RATE_WINDOW messages (0: < 2)."""
+        times = self._arrivals[name]
+        if len(times) < 2:
+            return 0.0
+        span = times[-1] - times[0]
+        return math.inf if span <= 0 else (len(times) - 1) / span
+
+    def _operator_command(self, msg: mavlink.MAVLink_command_long_message) -> None:
+        """``MAV_CMD_USER_1`` to this node clears a latched fault (ACKed; DENIED if none)."""
+        o = self.options
+        if msg.target_system not in (0, o.source_system) or msg.target_component not in (
+            0,
+            o.source_component,
+        ):
+            return
+        if msg.command != mavlink.MAV_CMD_USER_1:
+            result = mavlink.MAV_RESULT_UNSUPPORTED
+        elif self.fault is None:
+            result = mavlink.MAV_RESULT_DENIED
+        else:
+            self._clear_requested = True
+            result = mavlink.MAV_RESULT_ACCEPTED
+        self.link.send(
+            mavlink.MAVLink_command_ack_message(
+                msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            )
+        )
 
     def _heartbeat(self, msg: mavlink.MAVLink_heartbeat_message, src: int) -> None:
         if msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID or msg.type in _NON_VEHICLES:
@@ -271,10 +380,12 @@ class MavlinkNode(Background):
 
     def _queue_startup(self) -> None:
         """Ask for the streams (again: an autopilot that rebooted is back at its defaults)."""
-        interval_us = 1e6 / self.rate_hz
+        interval_us = round(1e6 / self.rate_hz)
         streams = [
             _Command(
-                f"stream {msg_id}", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, interval_us)
+                f"stream {mavlink.mavlink_map[msg_id].msgname}",
+                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                (msg_id, interval_us),
             )
             for msg_id in STREAM_IDS
         ]
@@ -290,18 +401,25 @@ class MavlinkNode(Background):
                 _Command(
                     f"set mode {mode_name(self.autopilot_type or 0, mode)}",
                     mavlink.MAV_CMD_DO_SET_MODE,
-                    (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode),
-                    lambda: self.custom_mode == mode,
+                    set_mode_params(mode),
+                    lambda: mode_reached(self.autopilot_type or 0, self.custom_mode, mode),
+                    deadline=self.options.mode_deadline,
                 )
             )
         if self.options.arm:
             self._commands.append(
-                _Command("arm", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), lambda: self.armed)
+                _Command(
+                    "arm",
+                    mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                    (1.0,),
+                    lambda: self.armed,
+                    deadline=self.options.arm_deadline,
+                )
             )
 
-    # --- housekeeping (receive thread, wall time) ----------------------------------------------
+    # --- housekeeping (receive thread; heartbeats on wall time, commands on driver time) ------
     def _housekeeping(self) -> None:
-        wall = _wall()
+        wall = time.monotonic()
         if wall >= self._next_heartbeat:
             self._next_heartbeat = wall + 1.0
             self.link.send(
@@ -318,26 +436,106 @@ class MavlinkNode(Background):
             return
         # One command in flight at a time: an ACK names the command, not which stream it was.
         head = self._commands[0]
-        outcome = head.outcome()
-        if outcome != "pending":
+        now = self._now()
+        if head.done():
             self._commands.pop(0)
-            if outcome == "failed":
+            if head.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+                self._stream_accepted(head)
+            elif head.attempts > 1:
                 self._report(
-                    mavlink.MAV_SEVERITY_ERROR,
-                    f"PPC{self.options.vehicle}: {head.name} failed (result {head.result})",
+                    mavlink.MAV_SEVERITY_NOTICE,
+                    f"PPC{self.options.vehicle}: {head.name} done (attempt {head.attempts})",
                 )
             return
-        if wall >= head.next_try and head.attempts < MAX_ATTEMPTS:
-            head.attempts += 1
-            head.next_try = wall + RETRY_PERIOD
-            self.link.send(
-                mavlink.MAVLink_command_long_message(
-                    self.target_system,
-                    self.options.target_component,
-                    head.command,
-                    0,
-                    *head.params,
-                )
+        result, head.result = head.result, None
+        if result is not None:
+            head.last_result = result
+        if result in _REFUSALS or result == mavlink.MAV_RESULT_UNSUPPORTED:
+            self._refused(head, result, now)
+        elif now >= head.next_try:
+            if head.attempts and not self._may_retry(head, head.last_result, now):
+                return
+            self._send_command(head, now)
+
+    def _send_command(self, head: _Command, now: float) -> None:
+        head.attempts += 1
+        head.started = now if head.started is None else head.started
+        head.next_try = now + RETRY_PERIOD
+        self._autopilot_text = None
+        self.link.send(
+            mavlink.MAVLink_command_long_message(
+                self.target_system or 0,
+                self.options.target_component,
+                head.command,
+                0,
+                *head.params,
+            )
+        )
+
+    def _may_retry(self, head: _Command, result: int | None, now: float) -> bool:
+        """An attempt went unanswered (or accepted without effect): retry, or give up."""
+        if head.deadline is not None:
+            return self._backoff(head, result, now, retry_now=True)
+        if head.attempts < MAX_ATTEMPTS:
+            return True
+        self._give_up(head, f"failed ({_result_name(result)})")
+        return False
+
+    def _refused(self, head: _Command, result: int, now: float) -> None:
+        i = self.options.vehicle
+        if head.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and result == (
+            mavlink.MAV_RESULT_DENIED
+        ):
+            slower = [ms for ms in INTERVAL_LADDER_MS if ms * 1000 > head.params[1]]
+            if slower:  # the next slower interval, sent at once
+                log.info("PPC%d: %s at %g ms denied", i, head.name, head.params[1] / 1000)
+                head.params = (head.params[0], slower[0] * 1000.0, *head.params[2:])
+                head.attempts, head.next_try = 0, -math.inf
+                return
+        if head.deadline is None or result == mavlink.MAV_RESULT_UNSUPPORTED:
+            self._give_up(head, f"failed ({_result_name(result)})")
+            return
+        self._backoff(head, result, now, retry_now=False)
+
+    def _backoff(self, head: _Command, result: int | None, now: float, *, retry_now: bool) -> bool:
+        """Schedule the next attempt of a persistent command; False when its deadline passed."""
+        delay = min(BACKOFF_MAX, BACKOFF_FIRST * 2 ** (head.attempts - 1))
+        elapsed = now - (head.started or now)
+        if elapsed + (0.0 if retry_now else delay) > head.deadline:
+            self._give_up(
+                head,
+                f"gave up after {head.attempts} attempts in {elapsed:.0f} s "
+                f"({_result_name(result)})",
+            )
+            return False
+        why = _result_name(result)
+        if self._autopilot_text:
+            why += f": {self._autopilot_text}"
+        if retry_now:
+            self._report(
+                mavlink.MAV_SEVERITY_WARNING,
+                f"PPC{self.options.vehicle}: {head.name} {why}, attempt {head.attempts + 1}",
+            )
+        else:
+            head.next_try = now + delay
+            self._report(
+                mavlink.MAV_SEVERITY_WARNING,
+                f"PPC{self.options.vehicle}: {head.name} {why}, retry in {delay:g} s",
+            )
+        return True
+
+    def _give_up(self, head: _Command, what: str) -> None:
+        self._commands.pop(0)
+        self._report(mavlink.MAV_SEVERITY_ERROR, f"PPC{self.options.vehicle}: {head.name} {what}")
+
+    def _stream_accepted(self, head: _Command) -> None:
+        msg_id, interval = int(head.params[0]), head.params[1] * 1e-6
+        self.stream_intervals[msg_id] = interval
+        if interval > 1.0 / self.rate_hz + 1e-6:
+            self._report(
+                mavlink.MAV_SEVERITY_WARNING,
+                f"PPC{self.options.vehicle}: {head.name.removeprefix('stream ')} at "
+                f"{1 / interval:g} Hz (faster denied)",
             )
 
     # --- the tick --------------------------------------------------------------------------------
@@ -373,30 +571,43 @@ class MavlinkNode(Background):
             self._send_setpoint(t, command)
         self.last_command = command
         if self.on_tick is not None:
-            self.on_tick(TickRecord(t, state, front, rear, speed, command, flags, margin))
+            self.on_tick(
+                TickRecord(t, state, front, rear, speed, command, flags, margin, self.position)
+            )
 
     def _state(self, t: float) -> str:
         if self.target_system is None or self.custom_mode is None:
             return "waiting"
         if t - self.last_heartbeat > self.options.heartbeat_timeout:
             return "lost"
+        i = self.options.vehicle
+        if self._clear_requested:
+            self._clear_requested = False
+            if self.fault is not None:
+                self.fault = None
+                self._report(mavlink.MAV_SEVERITY_NOTICE, f"PPC{i}: fault cleared (MAV_CMD_USER_1)")
         if not (self.armed and is_guided(self.autopilot_type or 0, self.custom_mode)):
-            if self.engaged_at is not None or self.fault is not None:
+            if self.engaged_at is not None:
                 self.controller.reset()
                 self.engaged_at = None
-                self.fault = None
+            self._out_of_control = self.fault is not None
             self._engage_refused = None
             return "standby"
+        if self.fault is not None and self._out_of_control:
+            self.fault, self._out_of_control = None, False
+            mode = mode_name(self.autopilot_type or 0, self.custom_mode)
+            self._report(mavlink.MAV_SEVERITY_NOTICE, f"PPC{i}: fault cleared (re-entered {mode})")
         return "fault" if self.fault is not None else "active"
 
     def _engage(self, t: float, front: float | None, rear: float | None) -> str:
         """Engage only with gaps that satisfy A1 and eq. (pp_t_zero) (else stay stopped)."""
         i = self.options.vehicle
-        problems = self.config.check_vehicle_gaps(i, front, rear)
+        problems = self._slow_inputs() + self.config.check_vehicle_gaps(i, front, rear)
         if problems:
             reason = problems[0]
-            if reason != self._engage_refused:
-                self._engage_refused = reason
+            key = reason.split(" at ")[0]  # one report per kind of problem, not per number
+            if key != self._engage_refused:
+                self._engage_refused = key
                 self._report(mavlink.MAV_SEVERITY_WARNING, f"PPC{i}: not engaging: {reason}")
             return "standby"
         self.controller.reset()
@@ -404,22 +615,32 @@ class MavlinkNode(Background):
         self._report(mavlink.MAV_SEVERITY_INFO, f"PPC{i}: engaged, front gap {front:.2f} m")
         return "active"
 
+    def _slow_inputs(self) -> list[str]:
+        """Inputs arriving slower than the config needs (measured over their last messages)."""
+        names = ("front", "speed", "rear") if self.bidirectional else ("front", "speed")
+        label = {"front": "front range", "rear": "rear range", "speed": "LOCAL_POSITION_NED"}
+        problems = []
+        for name in names:
+            needed, rate = self.input_rates_needed[name], self.input_rate(name)
+            if rate < INPUT_RATE_TOLERANCE * needed:
+                problems.append(f"{label[name]} at {rate:.1f} Hz < {needed:g} Hz")
+        return problems
+
     def _fail(self, t: float, reason: str) -> str:
         self.fault = reason
         hold = " then HOLD" if self.options.failsafe_hold else ""
-        self._report(
-            mavlink.MAV_SEVERITY_CRITICAL, f"PPC{self.options.vehicle}: {reason}: v=0{hold}"
-        )
+        i = self.options.vehicle
+        self._report(mavlink.MAV_SEVERITY_CRITICAL, f"PPC{i}: {reason}: v=0{hold}")
+        self._report(mavlink.MAV_SEVERITY_CRITICAL, f"PPC{i}: latched: MAV_CMD_USER_1 or re-GUIDED")
         if self.options.failsafe_hold and self.target_system is not None:
+            px4 = self.autopilot_type == mavlink.MAV_AUTOPILOT_PX4
             self.link.send(
                 mavlink.MAVLink_command_long_message(
                     self.target_system,
                     self.options.target_component,
                     mavlink.MAV_CMD_DO_SET_MODE,
                     0,
-                    mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                    HOLD,
-                    0,
+                    *set_mode_params(PX4_HOLD if px4 else HOLD),
                     0,
                     0,
                     0,
@@ -520,7 +741,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "or PITCH_180 (12, the MAVLink text)",
     )
     parser.add_argument("--arm", action="store_true", help="arm the vehicle (never otherwise)")
-    parser.add_argument("--set-mode", help="switch to this mode at start, e.g. GUIDED")
+    parser.add_argument(
+        "--set-mode", help="switch to this mode at start: GUIDED (ArduPilot) or OFFBOARD (PX4)"
+    )
     parser.add_argument(
         "--failsafe-hold",
         action="store_true",
@@ -528,13 +751,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--heartbeat-timeout", type=float, default=1.5, help="s")
     parser.add_argument(
+        "--arm-deadline",
+        type=float,
+        default=120.0,
+        help="s to keep retrying --arm (with back-off) before giving up",
+    )
+    parser.add_argument(
+        "--mode-deadline",
+        type=float,
+        default=120.0,
+        help="s to keep retrying --set-mode (with back-off) before giving up",
+    )
+    parser.add_argument(
         "--no-reverse",
         action="store_true",
         help="never command v < 0 (yaw_rate stays ignored; for rovers that must not back up)",
     )
     parser.add_argument("--frame", choices=sorted(BODY_FRAMES), default="body_ned")
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
-    parser.add_argument("--csv", help="write one row per tick")
+    parser.add_argument(
+        "--csv", help="write one row per tick, in the run-file layout of ppc simulate (numpy)"
+    )
     add_signing_arguments(parser)
 
 
@@ -553,12 +790,65 @@ def options_from(args: argparse.Namespace) -> NodeOptions:
             set_mode=None if args.set_mode is None else parse_mode(args.set_mode),
             failsafe_hold=args.failsafe_hold,
             heartbeat_timeout=args.heartbeat_timeout,
+            arm_deadline=args.arm_deadline,
+            mode_deadline=args.mode_deadline,
             reversing=not args.no_reverse,
             frame=BODY_FRAMES[args.frame],
             signing_key=signing_key_from(args),
         )
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
+
+
+class NodeRunCsv:
+    """The node's ``--csv``: one row per tick in the run-file layout of ``ppc simulate``
+    (:mod:`ppc_embedded.sim.runfile`), with the groups ``margin`` and ``state`` (index in
+    :data:`STATES`) added. Node i knows only its own part of the platoon: ``p_i`` (the
+    autopilot's position along the heading), ``v_i`` (measured speed), ``gap_i`` (front range),
+    ``u_i`` (the command sent), ``flags_i``, ``margin_i``, ``state_i``, and its neighbours'
+    positions from its ranges (``p_{i-1} = p_i + gap_i``; BD: ``p_{i+1} = p_i - rear``);
+    every other column is NaN (flags -1).
+    """
+
+    def __init__(self, path: str, config: PlatoonConfig, vehicle: int) -> None:
+        try:
+            from ppc_embedded.sim.runfile import column_names
+        except ImportError as exc:
+            raise ConfigError(
+                f"--csv writes the run-file layout, which needs numpy ({exc}): "
+                "pip install 'ppc-embedded[sim]'"
+            ) from None
+        self.columns = column_names(config.vehicles, extra=("margin", "state"))
+        self._index = {name: k for k, name in enumerate(self.columns)}
+        self._blank = ["-1" if name.startswith("flags") else "nan" for name in self.columns]
+        self.vehicle = vehicle
+        self.file = open(path, "w", newline="", encoding="utf-8")  # noqa: SIM115 (close())
+        self.writer = csv.writer(self.file)
+        self.writer.writerow(self.columns)
+
+    def __call__(self, row: TickRecord) -> None:
+        i, values = self.vehicle, list(self._blank)
+
+        def put(name: str, value: float | None) -> None:
+            if value is not None and math.isfinite(value):
+                values[self._index[name]] = repr(float(value))
+
+        put("t", row.t)
+        put(f"p{i}", row.position)
+        if row.position is not None and row.front is not None:
+            put(f"p{i - 1}", row.position + row.front)
+        if row.position is not None and row.rear is not None and f"p{i + 1}" in self._index:
+            put(f"p{i + 1}", row.position - row.rear)
+        put(f"v{i}", row.speed)
+        put(f"gap{i}", row.front)
+        put(f"u{i}", row.command)
+        put(f"flags{i}", row.flags)
+        put(f"margin{i}", row.margin)
+        put(f"state{i}", STATES.index(row.state))
+        self.writer.writerow(values)
+
+    def close(self) -> None:
+        self.file.close()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -572,17 +862,11 @@ def run(args: argparse.Namespace) -> int:
         return 3
     shutdown = Shutdown()
     shutdown.install_signals()
-    writer = None
+    recorder = None
     if args.csv:
-        file = open(args.csv, "w", newline="", encoding="utf-8")  # noqa: SIM115
-        shutdown.on_close(file.close)
-        writer = csv.writer(file)
-        writer.writerow(TickRecord.__dataclass_fields__)
-
-    def record(row: TickRecord) -> None:
-        writer.writerow(["" if v is None else v for v in row.__dict__.values()])
-
-    node = MavlinkNode(config, options_from(args), on_tick=record if writer else None)
+        recorder = NodeRunCsv(args.csv, config, args.vehicle)
+        shutdown.on_close(recorder.close)
+    node = MavlinkNode(config, options_from(args), on_tick=recorder)
     shutdown.on_close(node.stop)
     node.start(args.duration)
     try:

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from bridges.mavlink.autopilot import RoverAutopilot, RoverParams
+from bridges.mavlink.autopilot import Px4Autopilot, RoverAutopilot, RoverParams
 from bridges.mavlink.background import Background
 from bridges.mavlink.link import Link, wait_any
 from bridges.mavlink.protocol import (
@@ -55,6 +55,7 @@ log = logging.getLogger(__name__)
 LOOPBACK = "127.0.0.1"
 HEARTBEAT_PERIOD = 1.0  # s
 CLOCKS = ("lockstep", "realtime")
+AUTOPILOTS: dict[str, type[RoverAutopilot]] = {"ardupilot": RoverAutopilot, "px4": Px4Autopilot}
 
 
 class _HeldLeader:
@@ -75,7 +76,7 @@ class _Rover:
     autopilot: RoverAutopilot
     attached: bool = False  # a peer has sent us a valid message
     down_until: float = -math.inf  # simulated link loss: no rx/tx before this plant time
-    last_sent: dict[int, float] = field(default_factory=dict)
+    next_due: dict[int, tuple[float, float]] = field(default_factory=dict)  # id: (period, t)
 
 
 class MavlinkRoverPlant(Background):
@@ -89,6 +90,7 @@ class MavlinkRoverPlant(Background):
         sysid_base: int = 1,
         clock: str = "lockstep",
         params: RoverParams | None = None,
+        autopilot: str = "ardupilot",
         rear_orientation: int = mavlink.MAV_SENSOR_ROTATION_YAW_180,
         signing_key: bytes | None = None,
         seed: int | None = None,
@@ -101,6 +103,8 @@ class MavlinkRoverPlant(Background):
             raise ConfigError(f"{config.source}: the MAVLink plant emulates kinematic rovers")
         if clock not in CLOCKS:
             raise ValueError(f"clock must be one of {CLOCKS}, got {clock!r}")
+        if autopilot not in AUTOPILOTS:
+            raise ValueError(f"autopilot must be one of {sorted(AUTOPILOTS)}, got {autopilot!r}")
         if clock == "lockstep":
             check_lockstep_rate(config)
         n = config.vehicles
@@ -148,7 +152,7 @@ class MavlinkRoverPlant(Background):
                     source_component=mavlink.MAV_COMP_ID_AUTOPILOT1,
                     signing_key=signing_key,
                 )
-                self.rovers.append(_Rover(i, link, RoverAutopilot(sysid, params)))
+                self.rovers.append(_Rover(i, link, AUTOPILOTS[autopilot](sysid, params)))
         except BaseException:
             self.close()
             raise
@@ -240,11 +244,17 @@ class MavlinkRoverPlant(Background):
                 rover.link.send(msg)
 
     def _due(self, rover: _Rover, msg_id: int, period: float | None = None) -> bool:
+        """True when the stream is due now; keeps its phase, so 50 ms on 20 ms steps averages
+        20 Hz (a new interval starts a new phase at once)."""
         period = rover.autopilot.intervals[msg_id] if period is None else period
-        last = rover.last_sent.get(msg_id, -math.inf)
-        if self.t - last < period - 1e-9:
+        t = self.t
+        last_period, due = rover.next_due.get(msg_id, (period, t))
+        if last_period != period:
+            due = t
+        if t < due - 1e-9 or not math.isfinite(period):
+            rover.next_due[msg_id] = (period, due)
             return False
-        rover.last_sent[msg_id] = self.t
+        rover.next_due[msg_id] = (period, max(due + period, t))
         return True
 
     @staticmethod
@@ -257,9 +267,9 @@ class MavlinkRoverPlant(Background):
         status = mavlink.MAV_STATE_ACTIVE if ap.armed else mavlink.MAV_STATE_STANDBY
         return mavlink.MAVLink_heartbeat_message(
             mavlink.MAV_TYPE_GROUND_ROVER,
-            mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            ap.autopilot_type,
             base,
-            ap.mode,
+            ap.custom_mode,
             status,
             3,
         )
@@ -384,6 +394,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, help="plant seconds, then exit")
     parser.add_argument("--seed", type=int, default=None, help="override simulation.seed")
     parser.add_argument("--wp-speed", type=float, default=0.5, help="WP_SPEED [m/s]")
+    parser.add_argument("--autopilot", choices=sorted(AUTOPILOTS), default="ardupilot")
+    defaults = RoverParams()
+    parser.add_argument(
+        "--init-time",
+        type=float,
+        default=defaults.init_time,
+        help="s after boot before arming is accepted (before: 'Arm: System not initialised')",
+    )
+    parser.add_argument(
+        "--position-time",
+        type=float,
+        default=defaults.position_time,
+        help="s after boot before the EKF has a position: GUIDED refused before",
+    )
+    parser.add_argument(
+        "--min-interval",
+        type=float,
+        default=defaults.min_interval,
+        help="fastest stream interval [s] SET_MESSAGE_INTERVAL accepts (faster: DENIED)",
+    )
     parser.add_argument(
         "--rear-orientation",
         default="YAW_180",
@@ -430,7 +460,12 @@ def run(args: argparse.Namespace) -> int:
     if sink is not None:
         shutdown.on_close(sink.close)
     try:
-        params = RoverParams(wp_speed=args.wp_speed)
+        params = RoverParams(
+            wp_speed=args.wp_speed,
+            init_time=args.init_time,
+            position_time=args.position_time,
+            min_interval=args.min_interval,
+        )
         rear = parse_orientation(args.rear_orientation)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
@@ -440,6 +475,7 @@ def run(args: argparse.Namespace) -> int:
         sysid_base=args.sysid_base,
         clock=args.clock,
         params=params,
+        autopilot=args.autopilot,
         rear_orientation=rear,
         signing_key=signing_key_from(args),
         seed=args.seed,

@@ -22,6 +22,8 @@ from ppc_embedded.config import ConfigError
 __all__ = [
     "GUIDED",
     "HOLD",
+    "PX4_HOLD",
+    "PX4_OFFBOARD",
     "ROVER_MODES",
     "SetpointMask",
     "add_signing_arguments",
@@ -31,9 +33,12 @@ __all__ = [
     "is_guided",
     "load_signing_key",
     "mode_name",
+    "mode_reached",
     "parse_mode",
     "parse_orientation",
+    "px4_custom_mode",
     "range_m",
+    "set_mode_params",
     "setpoint_message",
     "signing_key_from",
     "statustext_message",
@@ -57,6 +62,15 @@ ROVER_MODES: dict[str, int] = {
 GUIDED = ROVER_MODES["GUIDED"]
 HOLD = ROVER_MODES["HOLD"]
 PX4_MAIN_MODE_OFFBOARD = 6  # PX4 custom_mode bits 16..23 (px4_custom_mode.h)
+
+
+def px4_custom_mode(main: int, sub: int = 0) -> int:
+    """PX4's HEARTBEAT.custom_mode: main mode in bits 16..23, sub mode in bits 24..31."""
+    return (main & 0xFF) << 16 | (sub & 0xFF) << 24
+
+
+PX4_OFFBOARD = px4_custom_mode(PX4_MAIN_MODE_OFFBOARD)  # ``--set-mode OFFBOARD``
+PX4_HOLD = px4_custom_mode(4, 3)  # AUTO / LOITER: a PX4 rover's hold
 
 UNKNOWN_DISTANCE = 65535  # DISTANCE_SENSOR.current_distance: "UINT16_MAX for unknown"
 SIGNAL_INVALID = 1  # DISTANCE_SENSOR.signal_quality: 0 unknown, 1 invalid, 100 perfect
@@ -201,14 +215,34 @@ def mode_name(autopilot: int, custom_mode: int) -> str:
     return f"mode {custom_mode}"
 
 
+def set_mode_params(custom_mode: int) -> tuple[float, float, float]:
+    """param1..3 of ``MAV_CMD_DO_SET_MODE``: ArduPilot takes the custom_mode in param2, PX4 its
+    main and sub mode in param2 and param3 (a custom_mode >= 2**16 is PX4's)."""
+    flag = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    if custom_mode >= 1 << 16:
+        return flag, float((custom_mode >> 16) & 0xFF), float((custom_mode >> 24) & 0xFF)
+    return flag, float(custom_mode), 0.0
+
+
+def mode_reached(autopilot: int, current: int | None, wanted: int) -> bool:
+    """True when HEARTBEAT.custom_mode ``current`` is the mode ``wanted`` (PX4: its main mode)."""
+    if current is None:
+        return False
+    if autopilot == mavlink.MAV_AUTOPILOT_PX4:
+        return (current >> 16) & 0xFF == (wanted >> 16) & 0xFF
+    return current == wanted
+
+
 def parse_mode(text: str) -> int:
-    """A Rover mode given by name (``GUIDED``) or number (``15``)."""
+    """A Rover mode given by name (``GUIDED``) or number (``15``), or PX4's ``OFFBOARD``."""
     key = text.strip().upper()
+    if key == "OFFBOARD":
+        return PX4_OFFBOARD
     if key in ROVER_MODES:
         return ROVER_MODES[key]
     if key.isdigit() and int(key) in ROVER_MODES.values():
         return int(key)
-    raise ValueError(f"unknown Rover mode {text!r} (known: {', '.join(ROVER_MODES)})")
+    raise ValueError(f"unknown mode {text!r} (Rover: {', '.join(ROVER_MODES)}; PX4: OFFBOARD)")
 
 
 def parse_orientation(text: str) -> int:

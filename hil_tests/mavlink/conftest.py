@@ -9,7 +9,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
-from mavlink_hil import GUIDED, HIL_CONFIG, Platoon
+from mavlink_hil import FAST_READY, GUIDED, HIL_CONFIG, Platoon
 
 from bridges.mavlink.node import MavlinkNode, NodeOptions
 from bridges.mavlink.plant import MavlinkRoverPlant
@@ -35,7 +35,9 @@ def leader_csv(tmp_path: Path) -> Callable[[list[tuple[float, float]]], dict]:
 
 @pytest.fixture
 def platoon_factory() -> Iterator[Callable[..., Platoon]]:
-    """``make(config, clock, node_options=..., **plant_kwargs)``; everything stops at teardown."""
+    """``make(config, clock, node_options=..., **plant_kwargs)``; everything stops at teardown.
+
+    The plant's autopilots are :data:`FAST_READY` unless ``params`` is given."""
     created: list[Platoon] = []
 
     def make(
@@ -46,6 +48,7 @@ def platoon_factory() -> Iterator[Callable[..., Platoon]]:
         **plant_kwargs,
     ) -> Platoon:
         platoon = Platoon(config, None, [])  # type: ignore[arg-type]
+        plant_kwargs.setdefault("params", FAST_READY)
         plant = MavlinkRoverPlant(config, clock=clock, on_step=platoon.record, **plant_kwargs)
         platoon.plant = plant
         created.append(platoon)

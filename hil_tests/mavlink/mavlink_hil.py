@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bridges.mavlink.autopilot import RoverParams
 from bridges.mavlink.node import MavlinkNode, TickRecord
 from bridges.mavlink.plant import MavlinkRoverPlant
 from ppc_embedded import PlatoonConfig
@@ -21,6 +22,10 @@ from ppc_embedded import PlatoonConfig
 HERE = Path(__file__).resolve().parent
 HIL_CONFIG = HERE.parents[1] / "config" / "ir_robots_50hz.yaml"  # made by `ppc tune`
 GUIDED = 15
+#: The robots' autopilots for the 50 Hz config: past their start-up period (arming and GUIDED
+#: accepted at once) and streaming at 50 Hz. The emulation's defaults are ArduPilot SITL's
+#: (start-up period, 20 ms denied): test_mavlink_startup.py runs the node against those.
+FAST_READY = RoverParams(wp_speed=0.5, init_time=0.0, position_time=0.0, min_interval=0.02)
 
 
 @dataclass
