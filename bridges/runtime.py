@@ -9,7 +9,8 @@
   a thread runs a :class:`Ticker`. Lock-step: the plant's sync message for tick k calls
   :meth:`LockStepDriver.sync`; time is then ``k / rate_hz`` exactly, so a run is deterministic
   and as fast as the computers allow. Both call the same ``on_tick(k, t)`` and expose ``now()``
-  (the time base for :class:`Freshness`).
+  (the time base for :class:`Freshness`) and ``lateness`` (of the current tick, for the
+  watchdog of :class:`bridges.service.NodeService`).
 * :class:`Shutdown`: a stop event set by SIGINT/SIGTERM or by a caller, and an ordered list of
   clean-up callbacks run once in reverse order of registration.
 * :func:`startup_check`: the verdict record of ``ppc check`` before a node starts; refuse
@@ -183,6 +184,9 @@ class RealTimeDriver:
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
         self.ticker: Ticker | None = None
+        #: how late [s] the current tick started after the deadline that followed the previous
+        #: tick (a whole period or more: deadlines were missed and skipped)
+        self.lateness = 0.0
 
     def now(self) -> float:
         return self.clock() - self.ticker.t0 if self.ticker else 0.0
@@ -205,9 +209,11 @@ class RealTimeDriver:
         assert ticker is not None
         try:
             while not self._stop.is_set():
+                due = ticker.deadline(ticker.tick + 1)  # before wait() skips missed deadlines
                 k = ticker.wait()
                 if self._stop.is_set():
                     break
+                self.lateness = self.clock() - due
                 self.on_tick(k, ticker.time(k))
         except BaseException as exc:  # re-raised in stop()
             self._error = exc
@@ -246,6 +252,7 @@ class LockStepDriver:
         self.on_tick = on_tick
         self.last_tick = -1
         self.stale_syncs = 0
+        self.lateness = 0.0  #: always 0: a tick runs when its sync arrives, it cannot be late
         self._running = False
         self._now = 0.0
         self._error: BaseException | None = None

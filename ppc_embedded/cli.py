@@ -34,6 +34,7 @@ COMMANDS = {
     ),
     "campaign": ("ppc_embedded.sim.campaign", "certify a config over many scenarios, on Dask"),
     "config": ("ppc_embedded.resources", "list the shipped configs, copy one (with its verdict)"),
+    "service": ("bridges.service", "a systemd unit for one node (Type=notify, watchdog)"),
 }
 
 

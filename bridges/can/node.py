@@ -48,6 +48,7 @@ from bridges.runtime import (
     add_check_arguments,
     startup_check,
 )
+from bridges.service import NodeService, add_realtime_arguments, apply_realtime
 from ppc_embedded import PlatoonConfig, Status, load_config
 
 __all__ = ["CanNode", "add_arguments", "run"]
@@ -63,7 +64,8 @@ class CanNode:
 
     ``stale_after``: age [s] beyond which a received sample counts as missing (default half of
     ``guards.input_timeout``, so the safe command follows at most ``1.5 input_timeout`` after the
-    last valid frame). ``status_rate_hz``: default ``min(rate_hz, 100)``.
+    last valid frame). ``status_rate_hz``: default ``min(rate_hz, 100)``. ``service``: told the
+    end of every tick (watchdog, garbage collection; see :mod:`bridges.service`).
     """
 
     def __init__(
@@ -77,8 +79,10 @@ class CanNode:
         stale_after: float | None = None,
         status_rate_hz: float | None = None,
         clock: Callable[[], float] = time.monotonic,
+        service: NodeService | None = None,
     ) -> None:
         self.config = config
+        self.service = service
         self.vehicle = vehicle
         self.bus = bus
         self.controller = config.controller(vehicle)
@@ -194,6 +198,8 @@ class CanNode:
                     self.state,
                 )
             )
+        if self.service is not None:
+            self.service.tick(self.driver.lateness)
 
     def _refuse(self, front: float | None, rear: float | None) -> bool:
         """Check A1 / eq. (pp_t_zero) on the measured gaps; True (and log once) if it fails."""
@@ -249,6 +255,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--duration", type=float, default=None, help="stop after this many seconds (default: run)"
     )
     add_check_arguments(parser)
+    add_realtime_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -264,6 +271,7 @@ def run(args: argparse.Namespace) -> int:
     shutdown.install_signals()
     bus = open_bus(args.interface, args.channel, **bus_kwargs(args))
     shutdown.on_close(bus.shutdown)
+    service = NodeService.from_environ(config.rate_hz)
     node = CanNode(
         config,
         args.vehicle,
@@ -272,9 +280,13 @@ def run(args: argparse.Namespace) -> int:
         codec=Codec(args.dbc),
         stale_after=args.stale_after,
         status_rate_hz=args.status_rate,
+        service=service,
     )
+    apply_realtime(args.realtime, args.cpu, log)  # before node.start(): its threads inherit it
     node.start()
     shutdown.on_close(node.stop)
+    shutdown.on_close(service.stopping)  # runs first: STOPPING=1, then the last safe command
+    service.ready(f"vehicle {args.vehicle} on {args.interface}:{args.channel}")
     log.info(
         "node %d on %s:%s, %s clock at %g Hz",
         args.vehicle,
