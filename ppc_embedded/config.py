@@ -19,7 +19,9 @@ import yaml
 
 from ppc_embedded.controller import (
     ARCHITECTURES,
+    FALLBACKS,
     MODES,
+    Cooperation,
     Funnel,
     VehicleController,
     VelocityFunnel,
@@ -56,8 +58,27 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "max_speed": 100.0,
         "funnel_clamp": 1.0e-3,
     },
+    # V2V feed-forward (not in the paper), see controller.Cooperation; absent = the paper's law
+    "cooperative": {
+        "leader_speed": 0.0,  # weight of v_0 in v_d, [0, 1]
+        "predecessor_speed": 0.0,  # weight of v_{i-1} in v_d, [0, 1]; the two sum to <= 1
+        "leader_accel": 0.0,  # a_0 gain: kg on u (dynamic) or s on v_d (kinematic)
+        "predecessor_accel": 0.0,  # a_{i-1} gain, same units
+        "timeout": 0.5,  # s: older V2V information is lost -> fallback, flag V2V_LOST
+        "extrapolate": True,  # received speeds brought to now: v + a * age
+        "fallback": "range_rate",  # range_rate | none: what replaces a lost predecessor speed
+        "range_rate_filter": 0.05,  # s, low-pass time constant of the range rate
+        "max_accel": 20.0,  # m/s^2: larger received |a| is rejected (counts 0)
+    },
 }
-OPTIONAL_SECTIONS = ("velocity_funnel", "limits", "guards", "vehicles", "simulation")
+OPTIONAL_SECTIONS = (
+    "velocity_funnel",
+    "limits",
+    "guards",
+    "vehicles",
+    "simulation",
+    "cooperative",
+)
 VEHICLE_OVERRIDES = ("desired_gap", "m_lower", "m_upper", "rho_inf", "decay", "kp", "kv")
 
 
@@ -91,6 +112,7 @@ class PlatoonConfig:
     rate_limit: float | None
     guards: Guards
     raw: Mapping[str, Any] = field(repr=False, compare=False)
+    cooperation: Cooperation | None = None  # the ``cooperative:`` section; None = paper's law
 
     @property
     def unit(self) -> str:
@@ -126,6 +148,7 @@ class PlatoonConfig:
             max_range=g.max_range,
             max_speed=g.max_speed,
             funnel_clamp=g.funnel_clamp,
+            cooperation=self.cooperation,
             **kwargs,
         )
 
@@ -341,6 +364,7 @@ class _Parser:
                 "guards.safe_command",
                 f"|{guards.safe_command:g}| exceeds limits.output = {output_limit:g}",
             )
+        cooperation = self.cooperation(data) if data.get("cooperative") is not None else None
         if "simulation" in data:
             self.mapping(data["simulation"], "simulation")  # validated by ppc_embedded.sim
         return PlatoonConfig(
@@ -359,7 +383,28 @@ class _Parser:
             rate_limit=rate_limit,
             guards=guards,
             raw=copy.deepcopy(dict(data)),
+            cooperation=cooperation,
         )
+
+    def cooperation(self, data: Mapping[str, Any]) -> Cooperation:
+        values = self.section(data, "cooperative")
+        out: dict[str, Any] = {}
+        for key, value in values.items():
+            where = f"cooperative.{key}"
+            if key == "extrapolate":
+                if not isinstance(value, bool):
+                    raise self.error(where, f"must be true or false, got {value!r}")
+                out[key] = value
+            elif key == "fallback":
+                out[key] = self.choice(value, where, FALLBACKS)
+            elif key in ("timeout", "max_accel"):
+                out[key] = self.number(value, where, gt=0)
+            else:
+                out[key] = self.number(value, where, ge=0)
+        for key in ("leader_speed", "predecessor_speed"):
+            if out[key] > 1:
+                raise self.error(f"cooperative.{key}", f"must be <= 1, got {out[key]:g}")
+        return self.build(Cooperation, "cooperative", out)
 
     def vehicle_overrides(self, value: Any, vehicles: int) -> dict[int, dict[str, Any]]:
         if value is None:

@@ -10,7 +10,11 @@ ones, so around the law this class adds, each with a status flag (:class:`Status
 * funnel clamping: a normalised error that reaches its funnel edge is clamped to
   ``(1 - funnel_clamp)`` of the edge, so ``log`` stays finite and the barrier keeps pushing back;
 * output limits: ``|output| <= output_limit`` and, optionally, ``|d output/dt| <= rate_limit``
-  (the safe command is exempt from the rate limit: a failsafe applies at once).
+  (the safe command is exempt from the rate limit: a failsafe applies at once);
+* optional cooperative (V2V) feed-forward (:class:`Cooperation`, fed by :meth:`cooperate`):
+  leader and/or predecessor speed added to v_d and acceleration added to the output; when the
+  information it needs is older than ``Cooperation.timeout`` the controller degrades to its
+  fallback (the predecessor's speed from V2V, else from the range rate) and flags ``V2V_LOST``.
 
 ``step`` allocates no containers: per tick it creates floats only, and stores the last tick's
 terms in ``__slots__`` for introspection.
@@ -25,6 +29,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from ppc_embedded.law import (
+    cooperative_feedforward,
+    extrapolated_speed,
+    filtered_rate,
     funnel_margin,
     funnel_term,
     modulated_error,
@@ -32,10 +39,11 @@ from ppc_embedded.law import (
     position_decay_floor,
 )
 
-__all__ = ["Funnel", "Status", "VehicleController", "VelocityFunnel"]
+__all__ = ["Cooperation", "Funnel", "Status", "VehicleController", "VelocityFunnel"]
 
 ARCHITECTURES = ("pf", "bd")
 MODES = ("dynamic", "kinematic")
+FALLBACKS = ("range_rate", "none")
 
 
 class Status(enum.IntFlag):
@@ -51,6 +59,7 @@ class Status(enum.IntFlag):
     INPUT_HELD = 64  #: a rejected sample was replaced by the last valid one
     INPUT_TIMEOUT = 128  #: an input has had no valid sample for input_timeout: safe command
     NOT_ENGAGED = 256  #: no tick with all inputs valid yet: safe command
+    V2V_LOST = 512  #: V2V information the design needs is missing or too old: fallback
 
 
 _FUNNEL = int(Status.FUNNEL_VIOLATION)
@@ -63,6 +72,7 @@ _TIMEOUT = int(Status.INPUT_TIMEOUT)
 _HELD = int(Status.INPUT_HELD)
 _NOT_ENGAGED = int(Status.NOT_ENGAGED)
 _SAFE = _TIMEOUT | _NOT_ENGAGED
+_V2V_LOST = int(Status.V2V_LOST)
 _INF = math.inf
 
 
@@ -136,6 +146,63 @@ class VelocityFunnel:
         return self.a * abs(e_v0) + self.b + self.c
 
 
+@dataclass(frozen=True)
+class Cooperation:
+    """Cooperative (V2V) feed-forward of the ``cooperative:`` YAML section (not in the paper).
+
+    ``v_d = leader_speed * v_0 + predecessor_speed * v_{i-1} + (paper's v_d)`` and
+    ``output += leader_accel * a_0 + predecessor_accel * a_{i-1}`` (accel gains in kg on the force
+    in dynamic mode, in s on v_d in kinematic mode): leader + predecessor feed-forward as in
+    PATH CACC (Rajamani et al.), predecessor only as in Ploeg et al.'s CACC. Received speeds are
+    brought to now with their acceleration (``extrapolate``). Information older than ``timeout``
+    is lost: a lost leader speed is replaced by the predecessor's (V2V), a lost predecessor speed
+    by ``fallback``: ``range_rate`` (own speed + low-pass range rate, time constant
+    ``range_rate_filter``; in kinematic mode the last v_d stands in for an unmeasured speed) or
+    ``none`` (0); lost accelerations count 0.
+    """
+
+    leader_speed: float = 0.0
+    predecessor_speed: float = 0.0
+    leader_accel: float = 0.0
+    predecessor_accel: float = 0.0
+    timeout: float = 0.5
+    extrapolate: bool = True
+    fallback: str = "range_rate"
+    range_rate_filter: float = 0.05
+    max_accel: float = 20.0
+
+    def __post_init__(self) -> None:
+        for name in ("leader_speed", "predecessor_speed"):
+            value = getattr(self, name)
+            _require(
+                math.isfinite(value) and 0.0 <= value <= 1.0,
+                f"{name} must be in [0, 1], got {value!r}",
+            )
+        total = self.leader_speed + self.predecessor_speed
+        _require(
+            total <= 1.0 + 1e-12,
+            f"leader_speed + predecessor_speed must be <= 1, got {total:g}",
+        )
+        for name in ("leader_accel", "predecessor_accel"):
+            value = getattr(self, name)
+            _require(math.isfinite(value) and value >= 0.0, f"{name} must be >= 0, got {value!r}")
+        _finite_positive("timeout", self.timeout)
+        _require(self.fallback in FALLBACKS, f"fallback must be one of {FALLBACKS}")
+        _require(
+            math.isfinite(self.range_rate_filter) and self.range_rate_filter >= 0.0,
+            f"range_rate_filter must be finite and >= 0, got {self.range_rate_filter!r}",
+        )
+        _finite_positive("max_accel", self.max_accel)
+
+    @property
+    def needs_leader(self) -> bool:
+        return self.leader_speed > 0.0 or self.leader_accel > 0.0
+
+    @property
+    def needs_predecessor(self) -> bool:
+        return self.predecessor_speed > 0.0 or self.predecessor_accel > 0.0
+
+
 class VehicleController:
     """PPC for follower i: ``step(t, front_gap, rear_gap, speed)`` returns u [N] or v_d [m/s].
 
@@ -146,7 +213,9 @@ class VehicleController:
 
     After each step the terms of that tick are readable: ``e_p``, ``rho_p``, ``xi_p``,
     ``eps_p``, ``v_d``, ``e_v``, ``rho_v``, ``xi_v``, ``eps_v``, ``output``, ``flags``/``status``,
-    ``position_margin``, ``rear_margin``, ``velocity_margin`` and ``funnel_margin``.
+    ``position_margin``, ``rear_margin``, ``velocity_margin`` and ``funnel_margin``; with
+    ``cooperation``: ``v_ff`` (speed feed-forward in v_d), ``a_ff`` (acceleration term) and
+    ``v2v_rejected`` (count of rejected :meth:`cooperate` calls).
     """
 
     __slots__ = (
@@ -165,6 +234,7 @@ class VehicleController:
         "max_speed",
         "funnel_clamp",
         "clock",
+        "cooperation",
         # precomputed constants of the hot path
         "_front_desired",
         "_front_m_lower",
@@ -186,6 +256,18 @@ class VehicleController:
         "_bidirectional",
         "_kinematic",
         "_has_rate_limit",
+        "_cooperative",
+        "_w_leader",
+        "_w_predecessor",
+        "_g_leader_accel",
+        "_g_predecessor_accel",
+        "_v2v_timeout",
+        "_extrapolate",
+        "_range_rate_tau",
+        "_range_rate_fallback",
+        "_max_accel",
+        "_needs_leader",
+        "_needs_predecessor",
         # state
         "_engaged",
         "_t0",
@@ -198,6 +280,17 @@ class VehicleController:
         "_speed",
         "_speed_t",
         "_rho_v0",
+        "_leader_speed",
+        "_leader_accel",
+        "_leader_stamp",
+        "_predecessor_speed",
+        "_predecessor_accel",
+        "_predecessor_stamp",
+        "_range_rate",
+        "_predecessor_estimate",
+        "_rate_gap",
+        "_rate_t",
+        "v2v_rejected",
         # last tick, for introspection
         "e_p",
         "rho_p",
@@ -211,6 +304,8 @@ class VehicleController:
         "xi_v",
         "output",
         "flags",
+        "v_ff",
+        "a_ff",
     )
 
     def __init__(
@@ -231,6 +326,7 @@ class VehicleController:
         max_speed: float = 100.0,
         funnel_clamp: float = 1.0e-3,
         clock: Callable[[], float] = time.monotonic,
+        cooperation: Cooperation | None = None,
     ) -> None:
         _require(architecture in ARCHITECTURES, f"architecture must be one of {ARCHITECTURES}")
         _require(mode in MODES, f"mode must be one of {MODES}, got {mode!r}")
@@ -290,6 +386,20 @@ class VehicleController:
         self._xi_v_max = inside
         self._kinematic = mode == "kinematic"
         self._has_rate_limit = rate_limit is not None
+        self.cooperation = cooperation
+        co = cooperation or Cooperation()
+        self._cooperative = cooperation is not None
+        self._w_leader = co.leader_speed
+        self._w_predecessor = co.predecessor_speed
+        self._g_leader_accel = co.leader_accel
+        self._g_predecessor_accel = co.predecessor_accel
+        self._v2v_timeout = co.timeout
+        self._extrapolate = 1.0 if co.extrapolate else 0.0
+        self._range_rate_tau = co.range_rate_filter
+        self._range_rate_fallback = co.fallback == "range_rate"
+        self._max_accel = co.max_accel
+        self._needs_leader = co.needs_leader
+        self._needs_predecessor = co.needs_predecessor
         self.reset()
 
     def reset(self) -> None:
@@ -306,6 +416,14 @@ class VehicleController:
         self.rho_p = self.rho_rear = self.rho_v = 1.0
         self.output = 0.0
         self.flags = _NOT_ENGAGED
+        self._leader_speed = self._leader_accel = 0.0
+        self._predecessor_speed = self._predecessor_accel = 0.0
+        self._leader_stamp = self._predecessor_stamp = -math.inf
+        self._range_rate = self._predecessor_estimate = 0.0
+        self._rate_gap = math.nan
+        self._rate_t = -math.inf
+        self.v2v_rejected = 0
+        self.v_ff = self.a_ff = 0.0
 
     @property
     def engaged(self) -> bool:
@@ -323,6 +441,63 @@ class VehicleController:
         if self._clock_t0 != self._clock_t0:
             self._clock_t0 = now
         return self.step(now - self._clock_t0, front_gap, rear_gap, speed)
+
+    def cooperate(
+        self,
+        stamp: float,
+        leader_speed: float = math.nan,
+        leader_accel: float = math.nan,
+        predecessor_speed: float = math.nan,
+        predecessor_accel: float = math.nan,
+    ) -> None:
+        """Store V2V information valid at ``stamp`` (the sender's time, same base as ``step``).
+
+        NaN = not in this message: the stored value of that vehicle is kept. A speed is taken
+        when finite with ``|v| <= max_speed`` and ``stamp`` is finite and not older than what is
+        stored (late messages do not overwrite newer ones); its acceleration rides along when
+        finite with ``|a| <= max_accel``, else counts 0. A call that stores nothing while giving
+        a non-NaN value, or with a non-finite stamp, is counted in ``v2v_rejected``.
+        """
+        try:
+            usable = -_INF < stamp < _INF
+        except TypeError:
+            usable = False
+        stored = False
+        given = False
+        max_speed = self.max_speed
+        max_accel = self._max_accel
+        try:
+            if leader_speed == leader_speed:
+                given = True
+                if (
+                    usable
+                    and stamp >= self._leader_stamp
+                    and -max_speed <= leader_speed <= max_speed
+                ):
+                    self._leader_speed = leader_speed
+                    self._leader_accel = (
+                        leader_accel if -max_accel <= leader_accel <= max_accel else 0.0
+                    )
+                    self._leader_stamp = stamp
+                    stored = True
+            if predecessor_speed == predecessor_speed:
+                given = True
+                if (
+                    usable
+                    and stamp >= self._predecessor_stamp
+                    and -max_speed <= predecessor_speed <= max_speed
+                ):
+                    self._predecessor_speed = predecessor_speed
+                    self._predecessor_accel = (
+                        predecessor_accel if -max_accel <= predecessor_accel <= max_accel else 0.0
+                    )
+                    self._predecessor_stamp = stamp
+                    stored = True
+        except TypeError:
+            given = True
+            stored = False
+        if (given or not usable) and not stored:
+            self.v2v_rejected += 1
 
     def step(
         self, t: float, front_gap: float, rear_gap: float | None, speed: float | None
@@ -342,6 +517,7 @@ class VehicleController:
             valid = 0.0 <= front_gap <= self.max_range
         except TypeError:
             valid = False
+        fresh_gap = valid
         if valid:
             self._front_gap = front_gap
             self._front_t = t
@@ -416,6 +592,9 @@ class VehicleController:
                 self.rho_rear = rho
                 self.xi_rear = xi
             output *= self.kp
+            if self._cooperative:
+                flags |= self._feedforward(t, front_gap, fresh_gap, speed)
+                output += self.v_ff
             self.v_d = output
             if not self._kinematic:  # velocity stage, eqs. (ksi_v)-(u)
                 e_v = speed - output
@@ -433,6 +612,8 @@ class VehicleController:
                 self.e_v = e_v
                 self.rho_v = rho
                 self.xi_v = xi
+            if self._cooperative:
+                output += self.a_ff
 
         limit = self.output_limit
         if output > limit:
@@ -454,6 +635,65 @@ class VehicleController:
         self.output = output
         self.flags = flags
         return output
+
+    def _feedforward(self, t: float, front_gap: float, fresh_gap: bool, speed: float | None) -> int:
+        """Set ``v_ff`` and ``a_ff`` for this tick from the stored V2V state; returns the flags.
+
+        Updates the range-rate estimate on each fresh gap sample (the fallback's input).
+        """
+        if fresh_gap:
+            dt = t - self._rate_t
+            if dt > 0.0 and self._rate_gap == self._rate_gap:
+                self._range_rate = filtered_rate(
+                    self._range_rate, front_gap - self._rate_gap, dt, self._range_rate_tau
+                )
+            self._rate_gap = front_gap
+            self._rate_t = t
+        flags = 0
+        timeout = self._v2v_timeout
+        age = t - self._predecessor_stamp
+        if age <= timeout:
+            predecessor = extrapolated_speed(
+                self._predecessor_speed,
+                self._predecessor_accel,
+                age if age > 0.0 else 0.0,
+                self._extrapolate,
+            )
+            predecessor_accel = self._predecessor_accel
+        else:
+            if self._needs_predecessor:
+                flags = _V2V_LOST
+            predecessor_accel = 0.0
+            if self._range_rate_fallback:
+                if not self._kinematic:
+                    predecessor = speed + self._range_rate
+                else:  # the speed input is optional in kinematic mode: else hold the estimate
+                    try:
+                        valid = -self.max_speed <= speed <= self.max_speed
+                    except TypeError:
+                        valid = False
+                    predecessor = speed + self._range_rate if valid else self._predecessor_estimate
+            else:
+                predecessor = 0.0
+        self._predecessor_estimate = predecessor
+        age = t - self._leader_stamp
+        if age <= timeout:
+            leader = extrapolated_speed(
+                self._leader_speed, self._leader_accel, age if age > 0.0 else 0.0, self._extrapolate
+            )
+            leader_accel = self._leader_accel
+        else:
+            if self._needs_leader:
+                flags = _V2V_LOST
+            leader = predecessor
+            leader_accel = 0.0
+        self.v_ff = cooperative_feedforward(
+            leader, predecessor, self._w_leader, self._w_predecessor
+        )
+        self.a_ff = cooperative_feedforward(
+            leader_accel, predecessor_accel, self._g_leader_accel, self._g_predecessor_accel
+        )
+        return flags
 
     # --- derived introspection (computed on read, nothing stored per tick) -------------------
     @property

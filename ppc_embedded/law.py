@@ -17,6 +17,9 @@ import math
 from typing import Any
 
 __all__ = [
+    "cooperative_feedforward",
+    "extrapolated_speed",
+    "filtered_rate",
     "funnel_bounds",
     "funnel_margin",
     "funnel_term",
@@ -84,3 +87,33 @@ def funnel_margin(xi: Any, m_lower: Any, m_upper: Any, xp: Any = math) -> Any:
     if xp is math:
         return min(1.0 + xi / m_lower, 1.0 - xi / m_upper)
     return xp.minimum(1.0 + xi / m_lower, 1.0 - xi / m_upper)
+
+
+# --- cooperative (V2V) feed-forward, beside the paper's law ----------------------------------
+# Not in the paper: the CACC literature's terms (Rajamani et al., PATH, leader + predecessor;
+# Ploeg et al. 2011, predecessor) added to v_d of eq. (v_d_predecessor_f) / (v_d_bidirectional)
+# and to u of eq. (u). With all gains 0 the law is the paper's.
+
+
+def extrapolated_speed(speed: Any, accel: Any, age: Any, extrapolate: Any) -> Any:
+    """A received speed brought to now: ``v + extrapolate * a * age`` (``extrapolate`` 0 or 1)."""
+    return speed + extrapolate * accel * age
+
+
+def cooperative_feedforward(
+    leader: Any, predecessor: Any, leader_gain: Any, predecessor_gain: Any
+) -> Any:
+    """``w_0 x_0 + w_p x_{i-1}``: the leader/predecessor feed-forward of a speed or acceleration.
+
+    Speeds (weights in [0, 1], sum <= 1) are added to v_d; accelerations (gains in kg for u,
+    dynamic mode, or in s for v_d, kinematic mode) to the output.
+    """
+    return leader_gain * leader + predecessor_gain * predecessor
+
+
+def filtered_rate(previous_rate: Any, delta: Any, dt: Any, time_constant: Any) -> Any:
+    """First-order low-pass of ``delta / dt`` (a range rate from two gap samples).
+
+    ``r + dt / (tau + dt) * (delta / dt - r)``; with ``tau = 0`` the raw difference quotient.
+    """
+    return previous_rate + (delta - previous_rate * dt) / (time_constant + dt)

@@ -4,6 +4,10 @@
 (same law functions, same funnel clamping, output and rate limits; tested to 1e-12) for inputs
 that are always valid, which is what the simulator feeds it when its sensors cannot drop
 samples. With sensors that can, the simulator uses the per-vehicle controllers instead.
+
+With ``config.cooperation`` the V2V feed-forward of :class:`~ppc_embedded.controller.Cooperation`
+is applied from what :meth:`BatchController.cooperate` stored (arrays of the same quantities as
+``VehicleController.cooperate``), with the same fallback and ``V2V_LOST`` flag.
 """
 
 from __future__ import annotations
@@ -12,13 +16,20 @@ import numpy as np
 
 from ppc_embedded.config import PlatoonConfig
 from ppc_embedded.controller import Status
-from ppc_embedded.law import funnel_term, performance
+from ppc_embedded.law import (
+    cooperative_feedforward,
+    extrapolated_speed,
+    filtered_rate,
+    funnel_term,
+    performance,
+)
 
 __all__ = ["BatchController"]
 
 FUNNEL = int(Status.FUNNEL_VIOLATION)
 SATURATED = int(Status.SATURATED)
 RATE_LIMITED = int(Status.RATE_LIMITED)
+V2V_LOST = int(Status.V2V_LOST)
 
 
 class BatchController:
@@ -47,6 +58,8 @@ class BatchController:
         self.velocity_funnel = vf
         self.output_limit = config.output_limit
         self.rate_limit = config.rate_limit
+        self.cooperation = config.cooperation
+        self.max_speed = config.guards.max_speed
         self.reset()
 
     def reset(self) -> None:
@@ -59,6 +72,93 @@ class BatchController:
         self.v_d = np.zeros(self.n)
         self.e_v = np.zeros(self.n)
         self.rho_v = np.ones(self.n)
+        n = self.n
+        self.leader_speed = np.zeros(n)
+        self.leader_accel = np.zeros(n)
+        self.leader_stamp = np.full(n, -np.inf)
+        self.predecessor_speed = np.zeros(n)
+        self.predecessor_accel = np.zeros(n)
+        self.predecessor_stamp = np.full(n, -np.inf)
+        self.range_rate = np.zeros(n)
+        self.rate_gap: np.ndarray | None = None
+        self.v_ff = np.zeros(n)
+        self.a_ff = np.zeros(n)
+
+    def cooperate(
+        self,
+        stamp,
+        leader_speed=np.nan,
+        leader_accel=np.nan,
+        predecessor_speed=np.nan,
+        predecessor_accel=np.nan,
+    ) -> None:
+        """``VehicleController.cooperate`` for all N at once (scalars broadcast to (N,)).
+
+        Per vehicle: a finite speed within ``+-max_speed`` with a finite stamp not older than
+        the stored one is stored with its acceleration (0 when not finite or beyond
+        ``max_accel``); NaN entries keep what is stored.
+        """
+        n = self.n
+        stamp = np.broadcast_to(np.asarray(stamp, dtype=float), (n,))
+        max_accel = self.cooperation.max_accel if self.cooperation else 20.0
+        for speed, accel, stored_speed, stored_accel, stored_stamp in (
+            (leader_speed, leader_accel, self.leader_speed, self.leader_accel, self.leader_stamp),
+            (
+                predecessor_speed,
+                predecessor_accel,
+                self.predecessor_speed,
+                self.predecessor_accel,
+                self.predecessor_stamp,
+            ),
+        ):
+            speed = np.broadcast_to(np.asarray(speed, dtype=float), (n,))
+            accel = np.broadcast_to(np.asarray(accel, dtype=float), (n,))
+            take = np.isfinite(stamp) & (stamp >= stored_stamp) & (np.abs(speed) <= self.max_speed)
+            stored_speed[take] = speed[take]
+            stored_accel[take] = np.where(np.abs(accel) <= max_accel, accel, 0.0)[take]
+            stored_stamp[take] = stamp[take]
+
+    def feedforward(self, t: float, gaps: np.ndarray, speeds: np.ndarray) -> np.ndarray:
+        """Set ``v_ff`` and ``a_ff`` as ``VehicleController._feedforward``; returns the flags."""
+        co = self.cooperation
+        dt = t - self.last_t
+        if self.rate_gap is not None and dt > 0:
+            self.range_rate = filtered_rate(
+                self.range_rate, gaps - self.rate_gap, dt, co.range_rate_filter
+            )
+        self.rate_gap = np.array(gaps, dtype=float)
+        extrapolate = 1.0 if co.extrapolate else 0.0
+        age = t - self.predecessor_stamp
+        fresh = age <= co.timeout
+        estimate = speeds + self.range_rate if co.fallback == "range_rate" else 0.0 * speeds
+        predecessor = np.where(
+            fresh,
+            extrapolated_speed(
+                self.predecessor_speed, self.predecessor_accel, np.maximum(age, 0.0), extrapolate
+            ),
+            estimate,
+        )
+        predecessor_accel = np.where(fresh, self.predecessor_accel, 0.0)
+        lost = ~fresh if co.needs_predecessor else np.zeros(self.n, dtype=bool)
+        age = t - self.leader_stamp
+        fresh = age <= co.timeout
+        leader = np.where(
+            fresh,
+            extrapolated_speed(
+                self.leader_speed, self.leader_accel, np.maximum(age, 0.0), extrapolate
+            ),
+            predecessor,
+        )
+        leader_accel = np.where(fresh, self.leader_accel, 0.0)
+        if co.needs_leader:
+            lost = lost | ~fresh
+        self.v_ff = cooperative_feedforward(
+            leader, predecessor, co.leader_speed, co.predecessor_speed
+        )
+        self.a_ff = cooperative_feedforward(
+            leader_accel, predecessor_accel, co.leader_accel, co.predecessor_accel
+        )
+        return lost * V2V_LOST
 
     def position_terms(self, t: float, gaps: np.ndarray):
         """Per-vehicle ``rho^-1 r eps`` of the gaps, with clamping; returns (term, e, rho, hit)."""
@@ -88,6 +188,10 @@ class BatchController:
             term = term - _shift_out(rear_term)
             violated = violated | _shift_out(rear_hit)
         v_d = self.kp * term
+        cooperative = 0
+        if self.cooperation is not None:
+            cooperative = self.feedforward(t, front_gaps, speeds)
+            v_d = v_d + self.v_ff
         self.e_p, self.rho_p, self.v_d = e_p, rho_p, v_d
         if self.kinematic:
             output = v_d
@@ -102,7 +206,9 @@ class BatchController:
             violated = violated | (raw >= self.xi_v_max) | (raw <= -self.xi_v_max)
             output = -self.kv * funnel_term(xi_v, rho_v, 1.0, 1.0, xp=np)
             self.e_v, self.rho_v = e_v, rho_v
-        flags = violated * FUNNEL
+        if self.cooperation is not None:
+            output = output + self.a_ff
+        flags = violated * FUNNEL | cooperative
         if self.output_limit < np.inf:
             limited = np.minimum(np.maximum(output, -self.output_limit), self.output_limit)
             flags |= (limited != output) * SATURATED

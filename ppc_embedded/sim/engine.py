@@ -9,6 +9,10 @@ Two integration modes (``simulation.integrator``):
   (scipy ``solve_ivp``, LSODA by default, tight tolerances), no sample-and-hold. Funnel clamping
   and the output limit still apply (so the right-hand side stays finite); rate limits and sensor
   models do not. Use it to tell what the design promises from what a sampled loop delivers.
+
+With a ``cooperative:`` section the controllers get V2V information each tick from the
+channel of :mod:`ppc_embedded.sim.v2v` (``simulation.v2v``: delay, loss, relay, outage) in the
+sampled mode; the accurate mode gives them ideal, current speeds of leader and predecessor.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from ppc_embedded.sim.batch import BatchController
 from ppc_embedded.sim.metrics import Metrics, Tracker
 from ppc_embedded.sim.models import Plant, RangeSensor, build_plant
 from ppc_embedded.sim.scenario import SimulationSpec, simulation_spec
+from ppc_embedded.sim.v2v import Channel, V2VSpec, v2v_spec
 
 __all__ = ["Metrics", "SimulationResult", "simulate"]
 
@@ -71,6 +76,23 @@ class _VehicleBackend:
         self.controllers = [config.controller(i) for i in range(1, config.vehicles + 1)]
         self.flags = np.zeros(config.vehicles, dtype=np.int64)
 
+    def cooperate(
+        self,
+        stamp,
+        leader_speed=np.nan,
+        leader_accel=np.nan,
+        predecessor_speed=np.nan,
+        predecessor_accel=np.nan,
+    ) -> None:
+        """``VehicleController.cooperate`` of each vehicle with its entries of the arrays."""
+        n = len(self.controllers)
+        columns = [
+            np.broadcast_to(np.asarray(x, dtype=float), (n,)).tolist()
+            for x in (stamp, leader_speed, leader_accel, predecessor_speed, predecessor_accel)
+        ]
+        for c, values in zip(self.controllers, zip(*columns, strict=True), strict=True):
+            c.cooperate(*values)
+
     def step(self, t, front, rear, speeds) -> np.ndarray:
         if rear is None:  # one ideal sensor per gap: the rear gap is the follower's front gap
             rear = np.append(front[1:], np.nan)
@@ -90,6 +112,7 @@ def simulate(
     t_s: float = 10.0,
     progress: Callable[[float], None] | None = None,
     controllers: Callable[[PlatoonConfig, Plant], object] | None = None,
+    v2v: V2VSpec | None = None,
 ) -> SimulationResult:
     """Run the closed loop of ``config`` in the world of its ``simulation`` section.
 
@@ -97,9 +120,12 @@ def simulate(
     ``auto`` (batch unless the sensors can produce invalid samples, which only the per-vehicle
     guards handle). ``t_s`` splits E_ts from E_ss. ``progress(fraction)`` is called now and then.
     ``controllers(config, plant)`` replaces the PPC controllers (e.g. a baseline law) in the
-    sampled mode: an object with ``step(t, front, rear, speeds) -> outputs`` and ``flags``.
+    sampled mode: an object with ``step(t, front, rear, speeds) -> outputs`` and ``flags``;
+    if it also has ``cooperate`` (as BatchController), it gets the V2V channel's deliveries.
+    ``v2v`` overrides ``simulation.v2v``.
     """
-    spec = spec or simulation_spec(config)
+    spec = spec or simulation_spec(_without_v2v(config))
+    v2v = v2v or v2v_spec(config)
     plant, sensor = build_plant(config, spec)
     if controllers is not None:
         return _simulate_sampled(
@@ -112,6 +138,7 @@ def simulate(
             record_hz,
             t_s,
             progress,
+            v2v,
         )
     if spec.integrator == "accurate":
         return _simulate_accurate(config, spec, plant, record_hz, t_s, progress)
@@ -125,7 +152,19 @@ def simulate(
     if backend not in ("batch", "vehicles"):
         raise ValueError(f"backend must be auto, batch or vehicles, got {backend!r}")
     ppc = BatchController(config) if backend == "batch" else _VehicleBackend(config)
-    return _simulate_sampled(config, spec, plant, sensor, ppc, backend, record_hz, t_s, progress)
+    return _simulate_sampled(
+        config, spec, plant, sensor, ppc, backend, record_hz, t_s, progress, v2v
+    )
+
+
+def _without_v2v(config: PlatoonConfig) -> PlatoonConfig:
+    """``config`` without ``simulation.v2v`` (validated by :mod:`sim.v2v`, not by scenario)."""
+    simulation = config.raw.get("simulation") or {}
+    if "v2v" not in simulation:
+        return config
+    rest = {k: v for k, v in simulation.items() if k != "v2v"}
+    data = {**config.raw, "simulation": rest}
+    return type(config)(**{**config.__dict__, "raw": data})
 
 
 def _simulate_sampled(
@@ -138,6 +177,7 @@ def _simulate_sampled(
     record_hz: float,
     t_s: float,
     progress,
+    v2v: V2VSpec,
 ) -> SimulationResult:
     n = config.vehicles
     dt = 1.0 / config.rate_hz
@@ -158,6 +198,10 @@ def _simulate_sampled(
     rear = None
     report_every = max(1, ticks // 100)
     pending = np.zeros(n, dtype=np.int64)
+    cooperate = getattr(controllers, "cooperate", None)
+    channel = None
+    if cooperate is not None and (config.cooperation is not None or backend == "custom"):
+        channel = Channel(v2v, n, dt, np.random.default_rng([spec.seed, 2]))
     j = 0
     for k in range(ticks + 1):
         t = k * dt
@@ -166,6 +210,12 @@ def _simulate_sampled(
         measured = gaps if ideal else sensor.measure(t, gaps)
         if bidirectional and not ideal:
             rear = np.append(rear_sensor.measure(t, gaps[1:]), np.nan)
+        if channel is not None:
+            leader, predecessor = channel.deliver(k, t, v)
+            cooperate(leader[0], leader_speed=leader[1], leader_accel=leader[2])
+            cooperate(
+                predecessor[0], predecessor_speed=predecessor[1], predecessor_accel=predecessor[2]
+            )
         output = controllers.step(t, measured, rear, v[1:])
         buf_t[j] = t
         buf_p[j] = p
@@ -234,6 +284,7 @@ def _simulate_accurate(config, spec, plant, record_hz, t_s, progress) -> Simulat
 
     def closed_loop(t: float, y: np.ndarray) -> np.ndarray:
         v = y[n + 1 :]
+        _ideal_v2v(law, t, leader, v)
         u = _output_at(law, t, y, n, rear)
         return np.concatenate([[leader.speed(t)], v, followers.acceleration(t, v, u)])
 
@@ -257,6 +308,7 @@ def _simulate_accurate(config, spec, plant, record_hz, t_s, progress) -> Simulat
     flags = np.zeros((len(solution.t), n), dtype=np.int64)
     dt = solution.t[1] - solution.t[0]
     for j, t in enumerate(solution.t):
+        _ideal_v2v(law, t, leader, solution.y[n + 1 :, j])
         outputs[j] = _output_at(law, t, solution.y[:, j], n, rear)
         flags[j] = law.flags
     tracker.update(solution.t, dt, positions, speeds, outputs, flags)
@@ -275,6 +327,18 @@ def _simulate_accurate(config, spec, plant, record_hz, t_s, progress) -> Simulat
         backend="batch",
         extra={"rhs_evaluations": int(solution.nfev)},
     )
+
+
+def _ideal_v2v(law: BatchController, t: float, leader, speeds: np.ndarray) -> None:
+    """Current leader speed and acceleration and predecessor speeds (accurate mode)."""
+    if law.cooperation is None:
+        return
+    h = 1e-4
+    accel = (leader.speed(t + h) - leader.speed(max(t - h, 0.0))) / (t + h - max(t - h, 0.0))
+    predecessor = np.concatenate([[leader.speed(t)], speeds[:-1]])
+    law.leader_stamp[:] = law.predecessor_stamp[:] = -np.inf  # solver stages may go back
+    law.cooperate(t, leader_speed=leader.speed(t), leader_accel=accel)
+    law.cooperate(t, predecessor_speed=predecessor)
 
 
 def _output_at(law: BatchController, t: float, y: np.ndarray, n: int, rear: np.ndarray):

@@ -1,0 +1,282 @@
+"""Cooperative (V2V) feed-forward: cooperate(), the cooperative: section, the fallback, the
+batch path, the simulated V2V channel."""
+
+import copy
+import dis
+import math
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from ppc_embedded import ConfigError, Funnel, Status, VehicleController, parse_config
+from ppc_embedded.controller import Cooperation
+from ppc_embedded.law import funnel_term
+from ppc_embedded.sim.batch import BatchController
+from ppc_embedded.sim.v2v import Channel, V2VSpec, v2v_spec
+
+FRONT = Funnel(desired_gap=4.0, m_lower=3.8, m_upper=3.8, rho_inf=0.2, decay=0.1)
+LOST = Status.V2V_LOST
+
+
+def make(mode="kinematic", **cooperation):
+    return VehicleController(
+        FRONT, kp=2.0, kv=100.0, mode=mode, cooperation=Cooperation(**cooperation)
+    )
+
+
+def with_cooperative(config, **values):
+    data = copy.deepcopy(dict(config.raw))
+    data["cooperative"] = values
+    return parse_config(data, "x.yaml")
+
+
+def test_status_bit_value():
+    assert int(Status.V2V_LOST) == 512
+
+
+def test_leader_feedforward_adds_extrapolated_speed_to_v_d():
+    c = make(leader_speed=1.0, leader_accel=0.0)
+    c.cooperate(0.9, leader_speed=10.0, leader_accel=2.0)
+    out = c.step(1.0, 4.5, None, None)
+    term = 2.0 * funnel_term(0.5 / c.rho_p, c.rho_p, 3.8, 3.8)
+    assert out == pytest.approx(10.0 + 2.0 * 0.1 + term, rel=1e-12)
+    assert c.v_ff == pytest.approx(10.2, rel=1e-12)
+    assert not c.status & LOST
+
+
+def test_without_extrapolation_the_received_speed_is_used_as_is():
+    c = make(leader_speed=1.0, extrapolate=False)
+    c.cooperate(0.9, leader_speed=10.0, leader_accel=2.0)
+    c.step(1.0, 4.0, None, None)
+    assert c.v_ff == 10.0
+
+
+def test_zero_gains_give_the_papers_law_exactly():
+    paper = VehicleController(FRONT, kp=2.0, kv=100.0)
+    cooperative = make("dynamic")
+    for k in range(50):
+        t = 0.01 * k
+        cooperative.cooperate(t, 5.0, 1.0, 4.0, 0.5)
+        args = (t, 4.0 + 0.3 * math.sin(t), None, 0.2 * k)
+        assert cooperative.step(*args) == paper.step(*args)
+
+
+def test_accel_feedforward_on_the_force_in_dynamic_mode():
+    c = make("dynamic", predecessor_speed=1.0, predecessor_accel=800.0)
+    plain = make("dynamic", predecessor_speed=1.0)
+    for controller in (c, plain):
+        controller.cooperate(0.0, predecessor_speed=3.0, predecessor_accel=1.5)
+        controller.step(0.0, 4.0, None, 3.0)
+    assert c.output - plain.output == pytest.approx(800.0 * 1.5, rel=1e-9)
+    assert c.v_d == pytest.approx(3.0)
+
+
+def test_lost_leader_falls_back_to_predecessor_then_range_rate_and_recovers():
+    c = make("dynamic", leader_speed=1.0, timeout=0.5, range_rate_filter=0.0)
+    c.cooperate(0.0, leader_speed=10.0, predecessor_speed=9.0)
+    c.step(0.0, 4.0, None, 9.0)
+    assert c.v_ff == 10.0 and not c.status & LOST
+    c.step(0.6, 4.0, None, 9.0)  # leader too old, predecessor too: range rate (0) + own speed
+    assert c.status & LOST
+    assert c.v_ff == pytest.approx(9.0)
+    c.step(0.7, 4.1, None, 9.0)  # gap opening at 1 m/s: predecessor estimated at 10 m/s
+    assert c.v_ff == pytest.approx(10.0)
+    c.cooperate(0.7, predecessor_speed=8.0)
+    c.step(0.75, 4.1, None, 9.0)  # predecessor fresh, leader still lost
+    assert c.status & LOST and c.v_ff == pytest.approx(8.0)
+    c.cooperate(0.75, leader_speed=12.0)
+    c.step(0.8, 4.1, None, 9.0)
+    assert not c.status & LOST and c.v_ff == pytest.approx(12.0)
+
+
+def test_fallback_none_drops_the_feedforward():
+    c = make("dynamic", leader_speed=1.0, fallback="none")
+    c.step(0.0, 4.0, None, 5.0)  # never received
+    assert c.status & LOST and c.v_ff == 0.0
+
+
+def test_unneeded_information_is_not_flagged():
+    c = make(predecessor_speed=1.0)
+    c.cooperate(0.0, predecessor_speed=1.0)
+    c.step(0.1, 4.0, None, None)  # no leader information ever: not needed
+    assert not c.status & LOST
+
+
+def test_kinematic_range_rate_fallback_holds_without_a_speed_input():
+    c = make(predecessor_speed=1.0, timeout=0.1)
+    c.cooperate(0.0, predecessor_speed=2.0)
+    c.step(0.0, 4.0, None, None)
+    c.step(0.5, 4.0, None, None)
+    assert c.status & LOST and c.v_ff == pytest.approx(2.0)  # the last estimate, held
+    c.step(0.6, 4.0, None, 1.5)  # a measured speed: own speed + range rate
+    assert c.v_ff == pytest.approx(1.5)
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        (math.nan, 1.0),
+        (math.inf, 1.0),
+        (None, 1.0),
+        (0.0, math.inf),
+        (0.0, 1e9),
+        (0.0, "fast"),
+        (0.0, math.nan, math.nan, None),
+    ],
+)
+def test_bad_messages_are_rejected_counted_and_change_nothing(args):
+    c = make(leader_speed=1.0)
+    c.cooperate(0.0, leader_speed=3.0)
+    c.cooperate(*args)
+    assert c.v2v_rejected == 1
+    c.step(0.1, 4.0, None, None)
+    assert c.v_ff == 3.0
+
+
+def test_late_message_does_not_overwrite_a_newer_one_and_bad_accel_counts_zero():
+    c = make(leader_speed=1.0)
+    c.cooperate(1.0, leader_speed=3.0, leader_accel=1e6)
+    c.cooperate(0.5, leader_speed=7.0)
+    assert c.v2v_rejected == 1
+    c.step(1.5, 4.0, None, None)
+    assert c.v_ff == 3.0  # accel 1e6 > max_accel counts 0: no extrapolation
+
+
+def test_cooperate_and_step_allocate_nothing_and_build_no_containers():
+    c = make("dynamic", leader_speed=0.7, predecessor_speed=0.3, leader_accel=500.0)
+    for function in (VehicleController.cooperate, VehicleController._feedforward):
+        ops = {ins.opname for ins in dis.get_instructions(function)}
+        assert not ops & {"BUILD_LIST", "BUILD_TUPLE", "BUILD_MAP", "LIST_APPEND"}, ops
+
+    def run(t0, ticks):
+        for k in range(ticks):
+            t = t0 + k * 1e-2
+            if k % 7:  # some ticks without V2V: aging and fallback exercised
+                c.cooperate(t - 0.01, 10.0 + math.sin(t), 0.1, 9.0, 0.2)
+            c.step(t, 4.0 + 0.2 * math.sin(t), None, 9.5)
+
+    run(0.0, 1000)
+    tracemalloc.start()
+    try:
+        start, _ = tracemalloc.get_traced_memory()
+        run(10.0, 20000)
+        end, _ = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert end - start <= 0
+
+
+# --- the cooperative: section ------------------------------------------------------------------
+
+
+def test_section_absent_means_the_papers_law(paper_pf):
+    assert paper_pf.cooperation is None
+    assert paper_pf.controller(1).cooperation is None
+
+
+def test_section_parsed_and_passed_to_every_controller(paper_pf):
+    config = with_cooperative(paper_pf, leader_speed=0.8, predecessor_speed=0.2, timeout=1.5)
+    assert config.cooperation == Cooperation(leader_speed=0.8, predecessor_speed=0.2, timeout=1.5)
+    assert config.controller(3).cooperation is config.cooperation
+
+
+@pytest.mark.parametrize(
+    ("values", "key", "reason"),
+    [
+        ({"leader_speed": 1.5}, "cooperative.leader_speed", "must be <= 1"),
+        ({"leader_speed": -0.1}, "cooperative.leader_speed", "must be >= 0"),
+        (
+            {"leader_speed": 0.7, "predecessor_speed": 0.7},
+            "cooperative",
+            "predecessor_speed must be <= 1, got 1.4",
+        ),
+        ({"timeout": 0}, "cooperative.timeout", "must be > 0"),
+        ({"timeout": math.nan}, "cooperative.timeout", "finite"),
+        ({"fallback": "brake"}, "cooperative.fallback", "must be one of"),
+        ({"extrapolate": "yes"}, "cooperative.extrapolate", "true or false"),
+        ({"leader_accel": "x"}, "cooperative.leader_accel", "must be a number"),
+        ({"lead_speed": 1.0}, "cooperative.lead_speed", "unknown key"),
+    ],
+)
+def test_section_errors_name_key_and_reason(paper_pf, values, key, reason):
+    with pytest.raises(ConfigError) as error:
+        with_cooperative(paper_pf, **values)
+    message = str(error.value)
+    assert message.startswith(f"x.yaml: {key}") and reason in message, message
+
+
+# --- batch path -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("mode", ["dynamic", "kinematic"])
+@pytest.mark.parametrize("architecture", ["pf", "bd"])
+def test_batch_equals_vehicle_controllers_with_v2v(paper_pf, mode, architecture):
+    config = with_cooperative(
+        paper_pf.replace(mode=mode, architecture=architecture),
+        leader_speed=0.6,
+        predecessor_speed=0.4,
+        leader_accel=300.0,
+        predecessor_accel=100.0,
+        timeout=0.05,
+    )
+    n = config.vehicles
+    batch = BatchController(config)
+    singles = [config.controller(i) for i in range(1, n + 1)]
+    rng = np.random.default_rng(3)
+    for k in range(200):
+        t = 0.01 * k
+        if k % 9 < 5:  # runs of ticks without V2V: both lose it and recover together
+            stamp = t - 0.01 * rng.integers(0, 3, n)
+            speeds = rng.uniform(0, 20, (2, n))
+            accels = rng.uniform(-2, 2, (2, n))
+            batch.cooperate(stamp, speeds[0], accels[0], speeds[1], accels[1])
+            for i, c in enumerate(singles):
+                c.cooperate(stamp[i], speeds[0, i], accels[0, i], speeds[1, i], accels[1, i])
+        gaps = 4.0 + 0.3 * rng.standard_normal(n)
+        own = rng.uniform(0, 20, n)
+        rear = np.append(gaps[1:], np.nan)
+        out = batch.step(t, gaps, None, own)
+        expected = [c.step(t, gaps[i], rear[i], own[i]) for i, c in enumerate(singles)]
+        np.testing.assert_allclose(out, expected, rtol=1e-10, atol=1e-9)
+        assert batch.flags.tolist() == [c.flags for c in singles]
+
+
+# --- the simulated channel --------------------------------------------------------------------
+
+
+def test_channel_latency_grows_along_the_string_and_loss_and_outage():
+    dt = 0.01
+    spec = V2VSpec(delay=0.03, hop_delay=0.01, loss=0.0, lost_after=1.0, restored_at=1.5)
+    channel = Channel(spec, 5, dt, np.random.default_rng(0))
+    for k in range(200):
+        t = k * dt
+        speeds = np.full(6, float(k))  # speed = tick number: the delivered speed tells the age
+        leader, predecessor = channel.deliver(k, t, speeds)
+        if 20 <= k < 100:
+            assert predecessor[1].tolist() == [k - 3] * 5
+            assert leader[1].tolist() == [k - 3, k - 4, k - 5, k - 6, k - 7]
+            np.testing.assert_allclose(leader[0], (k - np.array([3, 4, 5, 6, 7])) * dt)
+            np.testing.assert_allclose(leader[2], 1.0 / dt)  # d(speed)/dt of the sender
+        if 100 <= k < 150:
+            assert np.isnan(leader[1]).all() and np.isnan(predecessor[1]).all()
+        if k >= 160:
+            assert not np.isnan(leader[1]).any()
+    lossy = Channel(V2VSpec(loss=0.2), 100, dt, np.random.default_rng(0))
+    got = [np.isnan(lossy.deliver(k, k * dt, np.zeros(101))[1][1]).mean() for k in range(1, 200)]
+    assert 0.15 < np.mean(got) < 0.25
+
+
+@pytest.mark.parametrize(
+    ("values", "key"),
+    [
+        ({"delay": -1}, "delay"),
+        ({"loss": 1.0}, "loss"),
+        ({"loss": "some"}, "loss"),
+        ({"lost_after": 30, "restored_at": 20}, "restored_at"),
+        ({"jitter": 0.1}, "jitter"),
+    ],
+)
+def test_v2v_spec_errors(paper_pf, values, key):
+    with pytest.raises(ConfigError, match=f"simulation.v2v.{key}"):
+        v2v_spec(paper_pf, values)
