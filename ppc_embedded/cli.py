@@ -38,6 +38,30 @@ COMMANDS = {
 }
 
 
+# third-party module -> the extra that installs it
+EXTRAS = {
+    "numpy": "sim",
+    "scipy": "sim",
+    "matplotlib": "sim",
+    "can": "can",
+    "cantools": "can",
+    "msgpack": "can",
+    "pymavlink": "mavlink",
+    "dask": "campaign",
+    "distributed": "campaign",
+    "pyarrow": "campaign",
+}
+
+
+def missing_extra(exc: ImportError) -> str | None:
+    """One line naming the extra that provides the module ``exc`` misses, or None."""
+    root = (exc.name or "").split(".")[0]
+    extra = EXTRAS.get(root)
+    if extra is None:
+        return None
+    return f"{root} is not installed: pip install 'ppc-embedded[{extra}]'"
+
+
 def _load(module_name: str):
     try:
         return importlib.import_module(module_name)
@@ -69,8 +93,7 @@ def build_parser(argv: Sequence[str] = ()) -> argparse.ArgumentParser:
 def _attach(parser: argparse.ArgumentParser, module_name: str) -> None:
     module = _load(module_name)
     if isinstance(module, ImportError):
-        parser.set_defaults(_missing=f"{module_name} is unavailable: {module}")
-        parser.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+        parser.set_defaults(_missing=missing_extra(module) or f"{module_name}: {module}")
         return
     module.add_arguments(parser)
     parser.set_defaults(_run=module.run)
@@ -78,20 +101,26 @@ def _attach(parser: argparse.ArgumentParser, module_name: str) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser(argv).parse_args(argv)
+    parser = build_parser(argv)
+    args, unknown = parser.parse_known_args(argv)
     missing = getattr(args, "_missing", None)
     if missing:
-        print(
-            f"ppc: {missing} (install the matching extra: pip install 'ppc-embedded[all]')",
-            file=sys.stderr,
-        )
+        print(f"ppc: {missing}", file=sys.stderr)
         return 2
+    if unknown:
+        parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     from ppc_embedded.config import ConfigError
 
     try:
         return int(args._run(args) or 0)
     except ConfigError as exc:
         print(f"ppc: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:  # an optional dependency imported where it is needed
+        hint = missing_extra(exc)
+        if hint is None:
+            raise
+        print(f"ppc: {hint}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130

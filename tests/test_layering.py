@@ -41,3 +41,67 @@ def test_cli_parser_does_not_import_bus_backends():
         "from ppc_embedded.cli import build_parser; build_parser(['simulate', 'x.yaml'])"
     )
     assert not {m.split(".")[0] for m in modules} & {"can", "cantools", "pymavlink"}
+
+
+BLOCK = """
+import sys
+
+class Blocker:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in {blocked!r}:
+            raise ModuleNotFoundError(f"No module named {{name!r}}", name=name)
+
+sys.meta_path.insert(0, Blocker())
+from ppc_embedded.cli import main
+sys.exit(main({argv!r}))
+"""
+
+
+def run_without(blocked: set[str], argv: list[str]) -> subprocess.CompletedProcess:
+    """``ppc ARGV`` in a fresh interpreter in which ``blocked`` modules cannot be imported."""
+    from pathlib import Path
+
+    code = BLOCK.format(blocked=blocked, argv=argv)
+    root = Path(__file__).resolve().parents[1]
+    return subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=root
+    )
+
+
+SIM = {"numpy", "scipy", "matplotlib", "dask", "distributed", "pyarrow"}
+CAN_NODE = ["node", "can", "--config", "config/paper_pf_100hz.yaml", "--vehicle", "1"]
+CAN_NODE += ["--interface", "virtual", "--channel", "ppc-layering", "--duration", "0.3"]
+
+
+def test_a_can_node_starts_with_only_the_can_extra():
+    """What `pip install ppc-embedded[can]` gives: no numpy, no simulator, no pymavlink."""
+    result = run_without(SIM | {"pymavlink"}, CAN_NODE)
+    assert result.returncode == 0, result.stderr
+    assert "verdict.json: OK at 100 Hz" in result.stderr and "stopped after" in result.stderr
+
+
+def test_a_mavlink_node_starts_with_only_the_mavlink_extra():
+    argv = ["node", "mavlink", "--config", "config/ir_robots_50hz.yaml", "--vehicle", "1"]
+    argv += ["--url", "udpout:127.0.0.1:9", "--duration", "0.3"]
+    result = run_without(SIM | {"can", "cantools", "msgpack"}, argv)
+    assert result.returncode == 0, result.stderr
+    assert "verdict.json: OK at 50 Hz" in result.stderr
+
+
+def test_a_missing_bus_extra_is_one_line_naming_it():
+    result = run_without({"can"}, CAN_NODE)
+    assert result.returncode == 2
+    assert result.stderr == "ppc: can is not installed: pip install 'ppc-embedded[can]'\n"
+    result = run_without({"pymavlink"}, ["node", "mavlink", "--config", "x.yaml"])
+    assert result.stderr == (
+        "ppc: pymavlink is not installed: pip install 'ppc-embedded[mavlink]'\n"
+    )
+
+
+def test_check_simulate_without_the_sim_extra_is_one_line_naming_it():
+    result = run_without(SIM, [*CAN_NODE, "--check-simulate"])
+    assert result.returncode == 2
+    assert result.stderr.splitlines()[-1] == (
+        "ppc: numpy is not installed: pip install 'ppc-embedded[sim]'"
+    )
+    assert "Traceback" not in result.stderr
