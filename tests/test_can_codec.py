@@ -22,7 +22,14 @@ from bridges.can.codec import (
     PlantSync,
     RearRange,
     Speed,
+    V2VLeader,
+    V2VLeaderRx,
+    V2VState,
+    V2VStateRx,
+    crc8,
     markdown_table,
+    stamp_age,
+    stamp_ms,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,7 +46,18 @@ ranges = st.floats(0.0, 1677.7215, allow_nan=False)
 speeds = st.floats(-838.8608, 838.8607, allow_nan=False)
 ticks16 = st.integers(0, 0xFFFF)
 states = st.sampled_from(list(NodeState))
+v2v_speeds = st.floats(-327.68, 327.67, allow_nan=False)
+accels = st.floats(-20.48, 20.47, allow_nan=False)
+stamps = st.integers(0, 0xFFFF)
+v2v_frames = st.one_of(
+    *(st.builds(cls, nodes, v2v_speeds, accels, stamps) for cls in (V2VState, V2VStateRx)),
+    *(
+        st.builds(cls, nodes, v2v_speeds, accels, stamps, st.integers(0, 255))
+        for cls in (V2VLeader, V2VLeaderRx)
+    ),
+)
 frames = st.one_of(
+    v2v_frames,
     st.builds(FrontRange, nodes, st.one_of(st.none(), ranges)),
     st.builds(RearRange, nodes, st.one_of(st.none(), ranges)),
     st.builds(Speed, nodes, st.one_of(st.none(), speeds)),
@@ -65,6 +83,12 @@ frames = st.one_of(
 )
 
 
+RESOLUTION = {
+    ControllerStatus: 0.00051,
+    **dict.fromkeys((V2VState, V2VStateRx, V2VLeader, V2VLeaderRx), 0.0051),
+}
+
+
 def close_to(a: object, b: object) -> bool:
     """Equal up to the DBC resolution of each field."""
     if type(a) is not type(b):
@@ -72,9 +96,7 @@ def close_to(a: object, b: object) -> bool:
     for name in a.__dataclass_fields__:
         x, y = getattr(a, name), getattr(b, name)
         if isinstance(x, float) and isinstance(y, float):
-            if not math.isclose(
-                x, y, abs_tol=0.00051 if isinstance(a, ControllerStatus) else 5.1e-5
-            ):
+            if not math.isclose(x, y, abs_tol=RESOLUTION.get(type(a), 5.1e-5)):
                 return False
         elif x != y:
             return False
@@ -87,16 +109,13 @@ def test_round_trip(sequence):
     tx, rx = fresh()
     for frame in sequence:
         msg = tx.encode(frame)
-        assert len(msg.data) == 8 and not msg.is_extended_id
+        assert len(msg.data) == 8 and msg.is_extended_id and msg.arbitration_id < 1 << 29
         assert close_to(rx.decode(msg), frame)
     assert rx.rejected == 0 and rx.lost == 0
 
 
 @settings(max_examples=200, deadline=None)
-@given(
-    st.builds(FrontRange, nodes, ranges),
-    st.integers(0, 63),
-)
+@given(st.one_of(st.builds(FrontRange, nodes, ranges), v2v_frames), st.integers(0, 63))
 def test_any_single_bit_flip_is_rejected(frame, bit):
     tx, rx = fresh()
     msg = tx.encode(frame)
@@ -108,7 +127,7 @@ def test_any_single_bit_flip_is_rejected(frame, bit):
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.builds(Speed, nodes, speeds), st.integers(0, 7))
+@given(st.one_of(st.builds(Speed, nodes, speeds), v2v_frames), st.integers(0, 7))
 def test_wrong_length_is_rejected(frame, length):
     tx, rx = fresh()
     msg = tx.encode(frame)
@@ -117,18 +136,22 @@ def test_wrong_length_is_rejected(frame, length):
     assert rx.decode(msg) is None and rx.errors["length"] == 1
 
 
-@given(st.binary(min_size=0, max_size=8), st.integers(0, 0x7FF))
+@given(st.binary(min_size=0, max_size=8), st.integers(0, 0x1FFFFFFF), st.booleans())
 @settings(max_examples=300, deadline=None)
-def test_garbage_never_raises(data, arbitration_id):
+def test_garbage_never_raises(data, arbitration_id, extended):
     rx = Codec()
-    msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+    arbitration_id &= 0x1FFFFFFF if extended else 0x7FF
+    msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=extended)
     frame = rx.decode(msg)
     assert frame is None or rx.rejected == 0  # a 1-in-256 checksum collision decodes as valid
 
 
-def test_repeated_and_backwards_counters():
+@pytest.mark.parametrize(
+    "make", [lambda n: FrontRange(1, 1.0 + n), lambda n: V2VLeaderRx(150, 20.0, 0.5, n, 3)]
+)
+def test_repeated_and_backwards_counters(make):
     tx, rx = fresh()
-    msgs = [tx.encode(FrontRange(1, 1.0 + n)) for n in range(20)]
+    msgs = [tx.encode(make(n)) for n in range(20)]
     assert rx.decode(msgs[0]) is not None
     assert rx.decode(msgs[0]) is None and rx.errors["repeated"] == 1
     assert rx.decode(msgs[3]) is not None and rx.lost == 2  # two frames missing
@@ -156,14 +179,49 @@ def test_counters_wrap_per_identifier():
 
 
 def test_node_id_in_the_identifier():
-    assert CODEC.arbitration_id(FrontRange, 5) == 0x0C5
-    assert CODEC.arbitration_id(Command, 63) == 0x0BF
-    assert CODEC.arbitration_id(PlantSync, 0) == 0x040
-    with pytest.raises(ValueError):
-        CODEC.arbitration_id(Speed, 0)
+    """29-bit identifiers, 8-bit node id: 255 vehicles on one bus (issue 9: N = 150)."""
+    assert MAX_NODE == 255
+    assert CODEC.arbitration_id(FrontRange, 5) == 0x205
+    assert CODEC.arbitration_id(Command, 150) == 0x196
+    assert CODEC.arbitration_id(V2VLeaderRx, 255) == 0x6FF
+    assert CODEC.arbitration_id(PlantSync, 0) == 0x700
+    for bad in (0, 256):
+        with pytest.raises(ValueError):
+            CODEC.arbitration_id(Speed, bad)
     rx = Codec()
-    unaddressed = can.Message(arbitration_id=0x0C0, data=bytes(8), is_extended_id=False)
+    unaddressed = can.Message(arbitration_id=0x200, data=bytes(8), is_extended_id=True)
     assert rx.decode(unaddressed) is None and rx.errors["unknown"] == 1
+    tx = Codec()
+    standard = tx.encode(FrontRange(5, 1.0))
+    standard.is_extended_id = False  # same number, the other identifier format: not ours
+    assert rx.decode(standard) is None and rx.errors["unknown"] == 2
+
+
+def test_priorities_keep_the_lock_step_order():
+    """A lower identifier wins arbitration: the sensor and V2V frames of a tick go out before
+    its PlantSync on a priority-ordered controller, and commands before everything."""
+    ids = {cls: CODEC.arbitration_id(cls, 0 if cls is PlantSync else 255) for cls in FRAME_ORDER}
+    assert list(ids.values()) == sorted(ids.values())
+
+
+FRAME_ORDER = (Command, FrontRange, RearRange, Speed, V2VStateRx, V2VLeaderRx, PlantSync)
+
+
+@pytest.mark.parametrize(
+    "wanted", [FrontRange(7, 1.0), V2VStateRx(7, 1.0, 0.0, 5), PlantSync(1, True)]
+)
+def test_acceptance_filter_matches_only_its_frame(wanted):
+    """The filter dict follows python-can's semantics (what SocketCAN installs in the kernel)."""
+    bus = can.Bus(interface="virtual", channel="filter-test", receive_own_messages=True)
+    try:
+        bus.set_filters([CODEC.acceptance_filter(type(wanted), wanted.node)])
+        tx = Codec()
+        for frame in (FrontRange(8, 1.0), V2VState(7, 1.0, 0.0, 5), Speed(7, 1.0), wanted):
+            bus.send(tx.encode(frame))
+        got = list(iter(lambda: bus.recv(0.05), None))  # recv(0) stops at a filtered frame
+        assert [m.arbitration_id for m in got] == [tx.arbitration_id(type(wanted), wanted.node)]
+    finally:
+        bus.shutdown()
 
 
 def test_resolution_and_range_of_gaps():
@@ -173,6 +231,41 @@ def test_resolution_and_range_of_gaps():
         assert abs(rx.decode(tx.encode(FrontRange(1, gap))).range - gap) <= 0.5e-3
     signal = CODEC.db.get_message_by_name("FrontRange").get_signal_by_name("Range")
     assert signal.scale <= 1e-3 and signal.maximum >= 300.0
+
+
+def test_v2v_values_at_the_edges_of_the_dbc():
+    """Speed +-327.67 m/s at 0.01, accel +-20.47 m/s^2 at 0.01 (saturating), hops <= 255;
+    nothing non-finite is ever sent as a speed; an unknown acceleration is sent as 0."""
+    tx, rx = fresh()
+    for cls in (V2VState, V2VStateRx):
+        with pytest.raises(ValueError):
+            tx.encode(cls(1, math.nan, 0.0, 0))
+        with pytest.raises(ValueError):
+            tx.encode(cls(1, -math.inf, 0.0, 0))
+    assert rx.decode(tx.encode(V2VState(1, 30.0, math.nan, 0))).accel == 0.0
+    assert rx.decode(tx.encode(V2VState(1, 30.0, 35.0, 0))).accel == pytest.approx(20.47)
+    assert rx.decode(tx.encode(V2VState(1, 400.0, -35.0, 0))) == V2VState(1, 327.67, -20.48, 0)
+    leader = rx.decode(tx.encode(V2VLeader(1, 27.5, -3.25, 70_000, 300)))
+    assert leader == V2VLeader(1, 27.5, -3.25, 70_000 % 65536, 255)
+    with pytest.raises(ValueError):
+        tx.encode(V2VLeader(1, math.inf, 0.0, 0, 0))
+
+
+def test_v2v_receive_layout_must_equal_the_send_layout(tmp_path):
+    """The radio forwards V2VState as V2VStateRx unchanged: a DBC where they differ is refused."""
+    text = (ROOT / "config" / "platoon.dbc").read_text(encoding="utf-8")
+    head, rx_part = text.split("V2VStateRx: 8 Radio", 1)
+    rx_part = rx_part.replace("(0.01,0) [-327.68|327.67]", "(0.02,0) [-655.36|655.34]", 1)
+    bad = tmp_path / "bad.dbc"
+    bad.write_text(head + "V2VStateRx: 8 Radio" + rx_part, encoding="utf-8")
+    with pytest.raises(ValueError, match="signals must be those of V2VState"):
+        Codec(bad)
+
+
+@given(st.floats(0.0, 1e6, allow_nan=False), st.floats(-30.0, 30.0, allow_nan=False))
+def test_stamp_age_is_the_signed_difference_modulo_the_wrap(t, age):
+    measured = stamp_age(t + age, stamp_ms(t))
+    assert measured == pytest.approx(age, abs=1.001e-3)
 
 
 def test_invalid_values_are_sent_as_invalid():
@@ -196,8 +289,6 @@ def test_non_finite_command_on_the_bus_is_rejected():
     signals = message.decode(bytes(msg.data))
     signals["Value"] = math.inf
     data = bytearray(message.encode(signals, strict=False))
-    from bridges.can.codec import crc8
-
     data[7] = crc8(msg.arbitration_id, data, 7)
     msg.data = data
     assert rx.decode(msg) is None and rx.errors["value"] == 1

@@ -1,14 +1,21 @@
 """CAN frames <-> plain state objects through `config/platoon.dbc` (cantools); nothing hand-packed.
 
 Every frame carries a 4-bit rolling ``Counter`` and an 8-bit ``Checksum`` (CRC-8/SAE-J1850 over
-the two identifier bytes and data bytes 0-6), and :class:`Codec` is the one place where both are
+the four identifier bytes and data bytes 0-6), and :class:`Codec` is the one place where both are
 written (:meth:`Codec.encode`) and checked (:meth:`Codec.decode`). A frame that is not ours, has
 the wrong length, a bad checksum, a repeated or backwards counter or a non-finite value is
 counted in :attr:`Codec.errors` under its reason and ``decode`` returns ``None``: the caller
 never sees it, and never crashes on it.
 
-Identifiers: ``base + node`` with the node id (follower index 1..63) in bits 0-5; ``PlantSync``
-has node id 0 only. ``python -m bridges.can.codec`` prints the layout as a Markdown table.
+Identifiers: 29-bit extended, ``base + node`` with the node id (follower index 1..255) in bits
+0-7 (DBC attribute ``NodeIdBits``); ``PlantSync`` has node id 0 only;
+:meth:`Codec.acceptance_filter` gives the matching (kernel) acceptance filter. V2V
+(:class:`V2VState`, :class:`V2VLeader`): a node's own state and the leader state it relays, sent
+to its V2V radio; the radio delivers the predecessor's two frames as :class:`V2VStateRx` /
+:class:`V2VLeaderRx` (same signals, the receiver's node id; the codec checks at load that the
+DBC keeps the layouts equal). ``Stamp`` is the measurement time in milliseconds of the platoon
+clock modulo 2^16 (:func:`stamp_ms`, :func:`stamp_age`). ``python -m bridges.can.codec`` prints
+the layoutas a Markdown table.
 """
 
 from __future__ import annotations
@@ -39,11 +46,18 @@ __all__ = [
     "PlantSync",
     "RearRange",
     "Speed",
+    "V2VLeader",
+    "V2VLeaderRx",
+    "V2VState",
+    "V2VStateRx",
     "markdown_table",
+    "stamp_age",
+    "stamp_ms",
 ]
 
 DEFAULT_DBC = Path(os.environ.get("PPC_CAN_DBC") or shipped_path("platoon.dbc"))
-MAX_NODE = 63
+MAX_NODE = 255
+STAMP_MODULUS = 1 << 16  #: V2V ``Stamp`` wraps after 65.536 s
 
 
 class Mode(enum.IntEnum):
@@ -217,7 +231,109 @@ class PlantSync:
         return cls(s["Tick"], bool(s["LockStep"]))
 
 
-Frame = FrontRange | RearRange | Speed | Command | ControllerStatus | Heartbeat | PlantSync
+def stamp_ms(t: float) -> int:
+    """The wire ``Stamp`` of platoon time ``t`` [s]: milliseconds modulo 2^16."""
+    return round(t * 1000.0) % STAMP_MODULUS
+
+
+def stamp_age(now: float, stamp: int) -> float:
+    """Age [s] at platoon time ``now`` of a state stamped ``stamp`` (wire ms), read as signed.
+
+    In ``[-32.768, 32.767)`` s: a stamp up to half a wrap in the future is negative (the
+    receiver rejects it), anything older than half a wrap aliases (V2V timeouts are far shorter).
+    """
+    delta = (stamp_ms(now) - stamp) % STAMP_MODULUS
+    return (delta - STAMP_MODULUS if delta >= STAMP_MODULUS // 2 else delta) / 1000.0
+
+
+@dataclass(frozen=True, slots=True)
+class V2VState:
+    """A vehicle's own speed [m/s] and acceleration [m/s^2], measured at ``stamp`` (wire ms).
+
+    ``node``: the sender (to its radio); in :class:`V2VStateRx` the receiver. A non-finite
+    speed is refused at encoding (``ValueError``: nothing to send); a non-finite acceleration
+    is sent as 0 (no feed-forward), an out-of-range one saturates at +-20.47 m/s^2.
+    """
+
+    node: int
+    speed: float
+    accel: float
+    stamp: int
+
+    MESSAGE: ClassVar[str] = "V2VState"
+
+    def signals(self) -> dict[str, Any]:
+        if not math.isfinite(self.speed):
+            raise ValueError(f"V2V speed must be finite, got {self.speed!r}")
+        accel = self.accel if math.isfinite(self.accel) else 0.0
+        return {"Speed": self.speed, "Accel": accel, "Stamp": self.stamp % STAMP_MODULUS}
+
+    @classmethod
+    def from_signals(cls, node: int, s: dict[str, Any]) -> V2VState:
+        return cls(node, s["Speed"], s["Accel"], s["Stamp"])
+
+
+@dataclass(frozen=True, slots=True)
+class V2VLeader:
+    """The leader's state as relayed by ``node``: ``hops`` radio hops from the leader to it.
+
+    ``stamp`` is the leader's (unchanged by relays). Same value rules as :class:`V2VState`;
+    ``hops`` saturates at 255.
+    """
+
+    node: int
+    speed: float
+    accel: float
+    stamp: int
+    hops: int
+
+    MESSAGE: ClassVar[str] = "V2VLeader"
+
+    def signals(self) -> dict[str, Any]:
+        if not math.isfinite(self.speed):
+            raise ValueError(f"V2V speed must be finite, got {self.speed!r}")
+        accel = self.accel if math.isfinite(self.accel) else 0.0
+        return {
+            "Speed": self.speed,
+            "Accel": accel,
+            "Stamp": self.stamp % STAMP_MODULUS,
+            "Hops": self.hops,
+        }
+
+    @classmethod
+    def from_signals(cls, node: int, s: dict[str, Any]) -> V2VLeader:
+        return cls(node, s["Speed"], s["Accel"], s["Stamp"], s["Hops"])
+
+
+class V2VStateRx(V2VState):
+    """The predecessor's :class:`V2VState`, delivered by node ``node``'s radio."""
+
+    __slots__ = ()
+
+    MESSAGE = "V2VStateRx"
+    LAYOUT_OF: ClassVar[str] = "V2VState"
+
+
+class V2VLeaderRx(V2VLeader):
+    """The predecessor's :class:`V2VLeader`, delivered by node ``node``'s radio."""
+
+    __slots__ = ()
+
+    MESSAGE = "V2VLeaderRx"
+    LAYOUT_OF: ClassVar[str] = "V2VLeader"
+
+
+Frame = (
+    FrontRange
+    | RearRange
+    | Speed
+    | Command
+    | ControllerStatus
+    | Heartbeat
+    | PlantSync
+    | V2VState
+    | V2VLeader
+)
 FRAME_TYPES: tuple[type, ...] = (
     FrontRange,
     RearRange,
@@ -226,6 +342,10 @@ FRAME_TYPES: tuple[type, ...] = (
     ControllerStatus,
     Heartbeat,
     PlantSync,
+    V2VState,
+    V2VLeader,
+    V2VStateRx,
+    V2VLeaderRx,
 )
 
 
@@ -243,10 +363,10 @@ _CRC8 = _crc8_table()
 
 
 def crc8(arbitration_id: int, data: bytes | bytearray, checksum_byte: int) -> int:
-    """CRC-8/SAE-J1850 over the identifier (2 bytes, little-endian) and data except the checksum."""
+    """CRC-8/SAE-J1850 over the identifier (4 bytes, little-endian) and data except the checksum."""
     crc = 0xFF
-    for byte in (arbitration_id & 0xFF, (arbitration_id >> 8) & 0xFF):
-        crc = _CRC8[crc ^ byte]
+    for shift in (0, 8, 16, 24):
+        crc = _CRC8[crc ^ ((arbitration_id >> shift) & 0xFF)]
     for index, byte in enumerate(data):
         if index != checksum_byte:
             crc = _CRC8[crc ^ byte]
@@ -308,7 +428,7 @@ class Codec:
         self.errors: collections.Counter[str] = collections.Counter()
         self.lost = 0
         self._bindings: dict[type, _Binding] = {}
-        self._by_id: dict[int, tuple[_Binding, int]] = {}
+        self._by_id: dict[tuple[int, bool], tuple[_Binding, int]] = {}
         self._tx: dict[int, int] = {}
         self._rx: dict[int, int] = {}
         for cls in FRAME_TYPES:
@@ -316,21 +436,29 @@ class Codec:
             self._bindings[cls] = binding
             base = binding.message.frame_id
             nodes = range(1, MAX_NODE + 1) if binding.node_bits else (0,)
+            extended = binding.message.is_extended_frame
             for node in nodes:
-                self._by_id[base + node] = (binding, node)
+                self._by_id[base + node, extended] = (binding, node)
 
     def _bind(self, cls: type) -> _Binding:
         message = self.db.get_message_by_name(cls.MESSAGE)
         where = f"{self.path}: {message.name}"
         counter = message.get_signal_by_name("Counter")
         checksum = message.get_signal_by_name("Checksum")
-        if message.length != 8 or message.is_extended_frame:
-            raise ValueError(f"{where}: must be a standard-id frame of 8 bytes")
+        if message.length != 8:
+            raise ValueError(f"{where}: must be a frame of 8 bytes")
         if counter.length != 4 or checksum.length != 8 or checksum.start % 8:
             raise ValueError(f"{where}: needs a 4-bit Counter and a byte-aligned 8-bit Checksum")
         node_bits = _node_bits(self.db, message)
         if message.frame_id & ((1 << node_bits) - 1):
             raise ValueError(f"{where}: base identifier has node id bits set")
+        if (1 << node_bits) - 1 < (MAX_NODE if node_bits else 0):
+            raise ValueError(f"{where}: {node_bits} node id bits cannot hold node {MAX_NODE}")
+        layout_of = getattr(cls, "LAYOUT_OF", None)
+        if layout_of is not None and _layout(message) != _layout(
+            self.db.get_message_by_name(layout_of)
+        ):
+            raise ValueError(f"{where}: signals must be those of {layout_of}")
         limits = tuple(
             (sig.name, sig.minimum, sig.maximum)
             for sig in message.signals
@@ -338,13 +466,24 @@ class Codec:
         )
         return _Binding(cls, message, node_bits, checksum.start // 8, limits)
 
-    # --- transmit ------------------------------------------------------------------------------
+    # --- identifiers ---------------------------------------------------------------------------
     def arbitration_id(self, cls: type, node: int) -> int:
         """Identifier of message ``cls`` for ``node``."""
         binding = self._bindings[cls]
         if binding.node_bits and not 1 <= node <= MAX_NODE:
             raise ValueError(f"node id must be in 1..{MAX_NODE}, got {node}")
         return binding.message.frame_id + (node if binding.node_bits else 0)
+
+    def acceptance_filter(self, cls: type, node: int) -> dict[str, Any]:
+        """The python-can / SocketCAN filter that accepts exactly message ``cls`` of ``node``."""
+        extended = self._bindings[cls].message.is_extended_frame
+        return {
+            "can_id": self.arbitration_id(cls, node),
+            "can_mask": 0x1FFFFFFF if extended else 0x7FF,
+            "extended": extended,
+        }
+
+    # --- transmit ------------------------------------------------------------------------------
 
     def encode(self, frame: Frame, timestamp: float = 0.0) -> can.Message:
         """The CAN message of ``frame`` with the next rolling counter and its checksum."""
@@ -362,7 +501,7 @@ class Codec:
         return can.Message(
             arbitration_id=arbitration_id,
             data=data,
-            is_extended_id=False,
+            is_extended_id=binding.message.is_extended_frame,
             timestamp=timestamp,
         )
 
@@ -371,8 +510,8 @@ class Codec:
         """The state object of ``msg``, or None (counted in ``errors``) if it must be ignored."""
         entry = (
             None
-            if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame
-            else self._by_id.get(msg.arbitration_id)
+            if msg.is_remote_frame or msg.is_error_frame
+            else self._by_id.get((msg.arbitration_id, msg.is_extended_id))
         )
         if entry is None:
             self.errors["unknown"] += 1
@@ -423,6 +562,13 @@ class Codec:
         return sum(self.errors.values())
 
 
+def _layout(message: Any) -> list[tuple[Any, ...]]:
+    return [
+        (s.name, s.start, s.length, s.is_signed, s.scale, s.offset, s.minimum, s.maximum, s.unit)
+        for s in message.signals
+    ]
+
+
 def markdown_table(db: Any) -> str:
     """The DBC's messages and signals as a Markdown table (for the README)."""
     lines = [
@@ -430,7 +576,8 @@ def markdown_table(db: Any) -> str:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for message in sorted(db.messages, key=lambda m: m.frame_id):
-        ident = f"0x{message.frame_id:03X}" + (" + i" if _node_bits(db, message) else "")
+        width = 8 if message.is_extended_frame else 3
+        ident = f"0x{message.frame_id:0{width}X}" + (" + i" if _node_bits(db, message) else "")
         for n, sig in enumerate(message.signals):
             kind = "float" if sig.is_float else ("int" if sig.is_signed else "uint")
             head = (message.name, ident, ", ".join(message.senders)) if n == 0 else ("", "", "")

@@ -20,6 +20,19 @@ time the ticks follow a :class:`~bridges.runtime.Ticker`.
 Faults (:class:`Faults`) are injected here, seeded and in plant time, so that they are the same
 in both clocks: frame loss, transport delay, a sensor that goes silent for a while, and garbage
 frames (bad checksum, wrong length, replayed counter, unknown identifier).
+
+V2V (configs with a ``cooperative:`` section): the plant is every vehicle's V2V radio and the air
+between them, with the channel of :mod:`ppc_embedded.sim.v2v` (``simulation.v2v``: ``delay``,
+``hop_delay``, ``loss``, ``lost_after``, ``restored_at``; or the ``--v2v-*`` options). Each tick
+it broadcasts the leader's state as vehicle 0 (speed, backward-difference acceleration, stamped
+with the tick) to follower 1 as ``V2VStateRx`` and ``V2VLeaderRx`` (Hops 0); a node j's
+``V2VState`` goes to follower j+1 as ``V2VStateRx`` after ``delay``, its relayed ``V2VLeader``
+as ``V2VLeaderRx`` after ``hop_delay`` (both rounded up to whole ticks, at least one: a frame
+received in tick k is delivered in tick k + 1 at the earliest, before that tick's sync). Every
+delivery is lost with probability ``loss`` (independently), and none is made during the outage
+``lost_after <= t < restored_at``. Since each node relays at its own tick, the leader state
+reaching follower i is at least ``delay + (i - 1) * max(hop_delay, 1 / rate_hz)`` old: the
+multi-hop relay delay along the string.
 """
 
 from __future__ import annotations
@@ -29,7 +42,7 @@ import collections
 import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,12 +59,18 @@ from bridges.can.codec import (
     PlantSync,
     RearRange,
     Speed,
+    V2VLeader,
+    V2VLeaderRx,
+    V2VState,
+    V2VStateRx,
+    stamp_ms,
 )
 from bridges.can.recording import BusRecorder, StateRecorder
 from bridges.runtime import Shutdown, Ticker
 from ppc_embedded import PlatoonConfig, load_config
 from ppc_embedded.sim.models import RangeSensor, build_plant
 from ppc_embedded.sim.scenario import SimulationSpec, simulation_spec
+from ppc_embedded.sim.v2v import V2VSpec, v2v_spec
 
 __all__ = ["CanPlant", "Dropout", "Faults", "add_arguments", "run"]
 
@@ -113,13 +132,17 @@ class PlantCounters:
     garbage: collections.Counter[str] = field(default_factory=collections.Counter)
     mode_mismatch: int = 0  #: commands whose Mode is not the config's mode (ignored)
     tx_errors: int = 0
+    v2v_delivered: int = 0  #: V2V frames delivered to a node by its emulated radio
+    v2v_lost: int = 0  #: V2V deliveries lost (loss or outage)
 
 
 class CanPlant:
     """Simulated leader and followers exchanging frames with the nodes on ``buses``.
 
     ``buses``: one shared bus, or one per vehicle (index i-1 for follower i). The caller opens
-    and closes them; :meth:`close` flushes the recordings.
+    and closes them; :meth:`close` flushes the recordings. ``v2v``: the V2V channel (default
+    the config's ``simulation.v2v``); ``platoon_clock``: the clock of the V2V stamps (default
+    plant time; real-time runs against nodes on other clocks pass a synchronised wall clock).
     """
 
     def __init__(
@@ -137,6 +160,8 @@ class CanPlant:
         record_every: int = 1,
         command_timeout: float | None = None,
         wait_timeout: float = 0.5,
+        v2v: V2VSpec | None = None,
+        platoon_clock: Callable[[], float] | None = None,
     ) -> None:
         n = config.vehicles
         if len(buses) not in (1, n):
@@ -181,6 +206,16 @@ class CanPlant:
         self.bus_recorder = BusRecorder(bus_log) if bus_log else None
         self.state_recorder = StateRecorder(states_csv, n) if states_csv else None
         self.record_every = max(1, record_every)
+        self.cooperative = config.cooperation is not None
+        self.v2v = v2v_spec(config) if v2v is None else v2v
+        self.platoon_clock = platoon_clock
+        self.v2v_delay_ticks = _ticks(self.v2v.delay, self.dt)
+        self.v2v_hop_ticks = _ticks(self.v2v.hop_delay, self.dt)
+        self._v2v_rng = np.random.default_rng(self.faults.seed + 1)
+        self._v2v_due: collections.defaultdict[int, list[V2VStateRx | V2VLeaderRx]] = (
+            collections.defaultdict(list)
+        )
+        self._leader_speed = math.nan
 
     @property
     def t(self) -> float:
@@ -192,6 +227,8 @@ class CanPlant:
         """Run plant tick k: publish sensors and sync, collect commands, integrate."""
         k, t = self.tick, self.t
         self._publish_sensors(k, t)
+        if self.cooperative:
+            self._publish_v2v(k, t)
         self._send_all(self.codec.encode(PlantSync(k, self.lockstep), t))
         if self.faults.garbage and self.rng.random() < self.faults.garbage:
             self._send_garbage(t)
@@ -232,6 +269,35 @@ class CanPlant:
             if self.dynamic:
                 self._send_sensor(Speed(i, float(speeds[i - 1])), i, t)
 
+    def _publish_v2v(self, k: int, t: float) -> None:
+        """Broadcast the leader's state (vehicle 0), then deliver the V2V frames due now."""
+        speed = float(self.world.v[0])
+        accel = 0.0 if math.isnan(self._leader_speed) else (speed - self._leader_speed) / self.dt
+        self._leader_speed = speed
+        stamp = stamp_ms(t if self.platoon_clock is None else self.platoon_clock())
+        due = self._v2v_due[k + self.v2v_delay_ticks]
+        due += (V2VStateRx(1, speed, accel, stamp), V2VLeaderRx(1, speed, accel, stamp, 0))
+        spec = self.v2v
+        outage = spec.lost_after <= t < spec.restored_at
+        for frame in self._v2v_due.pop(k, ()):
+            if outage or (spec.loss and self._v2v_rng.random() < spec.loss):
+                self.counters.v2v_lost += 1
+                continue
+            self.counters.v2v_delivered += 1
+            self._send(self._bus_of[frame.node - 1], self.codec.encode(frame, t), t)
+
+    def _forward_v2v(self, frame: V2VState | V2VLeader) -> None:
+        """Node j's V2V frame, received now: to follower j+1's radio after its channel delay."""
+        receiver = frame.node + 1
+        if receiver > self.config.vehicles:
+            return
+        if type(frame) is V2VState:
+            rx = V2VStateRx(receiver, frame.speed, frame.accel, frame.stamp)
+            self._v2v_due[self.tick + self.v2v_delay_ticks].append(rx)
+        else:
+            rx = V2VLeaderRx(receiver, frame.speed, frame.accel, frame.stamp, frame.hops)
+            self._v2v_due[self.tick + self.v2v_hop_ticks].append(rx)
+
     def _send_sensor(self, frame: FrontRange | RearRange | Speed, vehicle: int, t: float) -> None:
         msg = self.codec.encode(frame, t)
         if self.faults.frame_loss and self.rng.random() < self.faults.frame_loss:
@@ -269,10 +335,12 @@ class CanPlant:
         elif kind == "length":
             data = data[: int(self.rng.integers(0, 8))]
         elif kind == "unknown":
-            arbitration_id = 0x7F0 + int(self.rng.integers(0, 16))
+            arbitration_id = 0x1FFFFFF0 + int(self.rng.integers(0, 16))
             data = bytearray(self.rng.integers(0, 256, 8, dtype=np.uint8).tobytes())
         # "replay": the last genuine frame again, same counter
-        msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+        msg = can.Message(
+            arbitration_id=arbitration_id, data=data, is_extended_id=last.is_extended_id
+        )
         self.counters.garbage[kind] += 1
         self._send(self._bus_of[vehicle - 1], msg, t)
 
@@ -317,6 +385,10 @@ class CanPlant:
                 self.margin[i] = frame.funnel_margin
                 self.state[i] = int(frame.state)
             return 0
+        if type(frame) in (V2VState, V2VLeader):
+            if self.cooperative:
+                self._forward_v2v(frame)
+            return 0
         if not isinstance(frame, Command) or frame.node > self.config.vehicles:
             return 0
         if frame.mode != self.mode:
@@ -359,6 +431,11 @@ class CanPlant:
                 recorder.close()
 
 
+def _ticks(delay: float, dt: float) -> int:
+    """A channel delay in whole ticks, rounded up, at least one."""
+    return max(1, math.ceil(delay / dt - 1e-9))
+
+
 def _finite(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
 
@@ -393,6 +470,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="follower I's front sensor is silent from START for DURATION s (repeatable)",
     )
     faults.add_argument("--garbage", type=float, default=0.0, help="garbage frames per tick")
+    v2v = parser.add_argument_group(
+        "V2V channel (configs with cooperative:; default simulation.v2v of the config)"
+    )
+    for flag, key, text in (
+        ("--v2v-delay", "delay", "latency of one V2V message [s]"),
+        ("--v2v-hop-delay", "hop_delay", "latency of each relay hop of the leader state [s]"),
+        ("--v2v-loss", "loss", "probability that a V2V delivery is lost"),
+        ("--v2v-drop-at", "lost_after", "V2V lost from this plant time on [s]"),
+        ("--v2v-restore-at", "restored_at", "V2V back from this plant time on [s]"),
+    ):
+        v2v.add_argument(flag, dest=f"v2v_{key}", type=float, default=None, help=text)
+
+
+def v2v_from_args(config: PlatoonConfig, args: argparse.Namespace) -> V2VSpec:
+    """The config's ``simulation.v2v`` with the ``--v2v-*`` options on top (validated alike)."""
+    values = dict((config.raw.get("simulation") or {}).get("v2v") or {})
+    for key in ("delay", "hop_delay", "loss", "lost_after", "restored_at"):
+        value = getattr(args, f"v2v_{key}")
+        if value is not None:
+            values[key] = value
+    return v2v_spec(config, values)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -420,6 +518,8 @@ def run(args: argparse.Namespace) -> int:
         states_csv=args.states,
         record_every=args.record_every,
         wait_timeout=args.wait_timeout,
+        v2v=v2v_from_args(config, args),
+        platoon_clock=None if args.lockstep else time.time,
     )
     shutdown.on_close(plant.close)
     duration = spec.duration if args.duration is None else args.duration
@@ -432,7 +532,7 @@ def run(args: argparse.Namespace) -> int:
     c = plant.counters
     log.info(
         "plant: %d ticks (%.3g s plant time) in %.3g s wall; %d commands, %d late, missing %s, "
-        "%d dropped, garbage %s, %d frames rejected",
+        "%d dropped, garbage %s, %d frames rejected, V2V %d delivered %d lost",
         plant.tick,
         plant.t,
         time.monotonic() - started,
@@ -442,5 +542,7 @@ def run(args: argparse.Namespace) -> int:
         c.dropped,
         dict(c.garbage),
         plant.codec.rejected,
+        c.v2v_delivered,
+        c.v2v_lost,
     )
     return 0

@@ -1,0 +1,161 @@
+"""Node side of V2V on CAN: the predecessor's frames into the controller, the node's own out.
+
+The vehicle's V2V radio sits on the vehicle's CAN bus (emulated by the plant,
+:mod:`bridges.can.plant`). It delivers the predecessor's state as ``V2VStateRx`` and the leader
+state the predecessor relays as ``V2VLeaderRx`` (follower 1: the leader's own, ``Hops`` 0).
+Each tick :meth:`V2VLink.tick`
+
+1. passes every newly received state to
+   :meth:`~ppc_embedded.VehicleController.cooperate` with its stamp converted to the
+   controller's time base: ``stamp = t - age``, ``age = now - Stamp`` in the platoon clock
+   (:func:`~bridges.can.codec.stamp_age`); a stamp from the future (more than 1 ms) is counted
+   in :attr:`V2VLink.rejected` and dropped;
+2. returns the frames to send: the node's own ``V2VState`` (its speed, the backward difference
+   of that speed over the tick as acceleration, stamped now) and, while the newest leader
+   state it holds is at most ``cooperation.timeout`` old, that state relayed as ``V2VLeader``
+   with ``Hops + 1`` and the leader's stamp unchanged (so every hop's delay shows in the age).
+
+The controller ages the information and degrades to its fallback (``Status.V2V_LOST``) when it
+is too old; nothing here decides about safety. Without a ``cooperative:`` section the link is
+inert: no filters, no frames. Frames may arrive on a receive thread while :meth:`tick` runs on
+the tick thread: each is stored as one object reference, and only the tick thread reads them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import can
+
+from bridges.can.codec import (
+    Codec,
+    V2VLeader,
+    V2VLeaderRx,
+    V2VState,
+    V2VStateRx,
+    stamp_age,
+    stamp_ms,
+)
+from ppc_embedded import VehicleController
+
+__all__ = ["FUTURE_TOLERANCE", "V2VLink"]
+
+FUTURE_TOLERANCE = 1e-3  #: s; stamps are whole milliseconds, so rounding may look 0.5 ms ahead
+MAX_HOPS = 255
+
+
+class V2VLink:
+    """V2V of follower ``vehicle``: see the module docstring.
+
+    ``platoon_clock``: the clock the ``Stamp`` fields count in, shared by all vehicles (a
+    GNSS/PTP-synchronised wall clock, e.g. ``time.time``); ``None`` (lock-step): the tick time
+    ``t``, which is the plant's time.
+    """
+
+    def __init__(
+        self,
+        codec: Codec,
+        vehicle: int,
+        controller: VehicleController,
+        *,
+        platoon_clock: Callable[[], float] | None = None,
+    ) -> None:
+        self.codec = codec
+        self.vehicle = vehicle
+        self.controller = controller
+        self.platoon_clock = platoon_clock
+        cooperation = controller.cooperation
+        self.enabled = cooperation is not None
+        self.relay_timeout = cooperation.timeout if cooperation is not None else 0.0
+        self.received = 0  #: V2V frames accepted from the radio
+        self.rejected = 0  #: frames dropped for a stamp from the future
+        self._ids = (
+            {
+                codec.arbitration_id(V2VStateRx, vehicle): "state",
+                codec.arbitration_id(V2VLeaderRx, vehicle): "leader",
+            }
+            if self.enabled
+            else {}
+        )
+        self._state: V2VStateRx | None = None  # newest received, written by on_message
+        self._leader: V2VLeaderRx | None = None
+        self._fed_state: V2VStateRx | None = None  # last passed to cooperate
+        self._fed_leader: V2VLeaderRx | None = None
+        self._speed = math.nan  # own speed and tick time of the previous tick
+        self._speed_t = math.nan
+
+    def filters(self) -> list[dict[str, Any]]:
+        """Acceptance filters of the two frames the radio delivers to this node."""
+        if not self.enabled:
+            return []
+        return [
+            self.codec.acceptance_filter(cls, self.vehicle) for cls in (V2VStateRx, V2VLeaderRx)
+        ]
+
+    def on_message(self, msg: can.Message) -> bool:
+        """Take ``msg`` if it is a V2V frame for this node (True: consumed, valid or not)."""
+        kind = self._ids.get(msg.arbitration_id)
+        if kind is None or not msg.is_extended_id:
+            return False
+        frame = self.codec.decode(msg)
+        if isinstance(frame, V2VStateRx):
+            self._state = frame
+            self.received += 1
+        elif isinstance(frame, V2VLeaderRx):
+            self._leader = frame
+            self.received += 1
+        return True
+
+    def tick(self, t: float, speed: float | None) -> list[V2VState | V2VLeader]:
+        """Feed the controller what arrived since the last tick; the frames to send now.
+
+        ``t``: the tick time (the controller's time base); ``speed``: the node's own speed
+        (measured, or in kinematic mode its velocity set-point), None or NaN if unknown.
+        Call before ``controller.step``, and send the frames before the command (lock-step
+        keeps them in order that way).
+        """
+        if not self.enabled:
+            return []
+        now = t if self.platoon_clock is None else self.platoon_clock()
+        state, leader = self._state, self._leader
+        if state is not None and state is not self._fed_state:
+            self._fed_state = state
+            stamp = self._stamp(t, now, state.stamp)
+            if stamp is not None:
+                self.controller.cooperate(
+                    stamp, predecessor_speed=state.speed, predecessor_accel=state.accel
+                )
+        relay = None
+        if leader is not None:
+            stamp = self._stamp(t, now, leader.stamp, count=leader is not self._fed_leader)
+            if leader is not self._fed_leader:
+                self._fed_leader = leader
+                if stamp is not None:
+                    self.controller.cooperate(
+                        stamp, leader_speed=leader.speed, leader_accel=leader.accel
+                    )
+            if stamp is not None and t - stamp <= self.relay_timeout:
+                hops = min(leader.hops + 1, MAX_HOPS)
+                relay = V2VLeader(self.vehicle, leader.speed, leader.accel, leader.stamp, hops)
+        frames: list[V2VState | V2VLeader] = []
+        if speed is not None and math.isfinite(speed):
+            accel = (speed - self._speed) / (t - self._speed_t) if t > self._speed_t else 0.0
+            self._speed, self._speed_t = speed, t
+            frames.append(
+                V2VState(self.vehicle, speed, accel if accel == accel else 0.0, stamp_ms(now))
+            )
+        else:
+            self._speed = self._speed_t = math.nan
+        if relay is not None:
+            frames.append(relay)
+        return frames
+
+    def _stamp(self, t: float, now: float, wire: int, count: bool = True) -> float | None:
+        """The controller-time stamp of a wire ``Stamp``; None (counted) if from the future."""
+        age = stamp_age(now, wire)
+        if age < -FUTURE_TOLERANCE:
+            self.rejected += count
+            return None
+        return t - max(age, 0.0)
