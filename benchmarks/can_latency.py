@@ -1,21 +1,30 @@
 """CAN node timing on python-can's ``virtual`` bus (in-process): prints the figures.
 
+Measured twice in one run: first as a plain process, then with the real-time options of
+``ppc node can`` (``--realtime PRIO``: SCHED_FIFO; ``--cpu N``: affinity; the garbage collector
+frozen after start-up and kept out of the tick by :class:`bridges.service.NodeService`).
+
 1. latency: last sensor frame in (the ``PlantSync`` of a lock-step tick, right after the range and
-   speed frames) to the command frame out, median and p99, one node of the paper's PF config;
-2. tick jitter of a real-time node at 100 Hz: deviation of the command frames' inter-arrival
-   times from 10 ms (p50, p99, max) and the node's overruns;
-3. capacity: the most nodes one process serves at 100 Hz in real time (fed with range and speed
-   frames at 100 Hz by a thread of the same process) with >= 99 % of the ticks on time.
+   speed frames) to the command frame out, median, p99 and max, one node of the paper's PF config;
+2. tick timing of a real-time node at 100 Hz: lateness of each tick's start after its deadline
+   (p50, p99, max, from the driver), the deviation of the command frames' inter-arrival times
+   from 10 ms (p50, p99, max) and the node's overruns;
+3. capacity (plain process only): the most nodes one process serves at 100 Hz in real time (fed
+   with range and speed frames at 100 Hz by a thread of the same process) with >= 99 % of the
+   ticks on time.
 
-    python benchmarks/can_latency.py [--samples 2000] [--seconds 5]
+    python benchmarks/can_latency.py [--samples 2000] [--seconds 5] [--realtime 50] [--cpu N]
 
-Timing on a shared machine is noisy: run it a few times and quote the median run.
+Targets on an idle core: p99 tick jitter < 0.5 ms, max < 2 ms, p99 latency < 0.5 ms. Timing on a
+shared machine is noisy: run it a few times and quote the median run.
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import itertools
+import os
 import sys
 import threading
 import time
@@ -29,6 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from bridges.can.codec import Codec, Command, FrontRange, PlantSync, Speed
 from bridges.can.node import CanNode
 from bridges.runtime import Ticker
+from bridges.service import NodeService, apply_realtime
 from ppc_embedded import PlatoonConfig, load_config
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "paper_pf.yaml"
@@ -39,12 +49,12 @@ def channel() -> str:
     return f"ppc-bench-{next(_channels)}"
 
 
-def latency(config: PlatoonConfig, samples: int) -> np.ndarray:
+def latency(config: PlatoonConfig, samples: int, service: NodeService | None = None) -> np.ndarray:
     """Seconds from sending PlantSync(k) to receiving Command(k), lock-step."""
     name = channel()
     plant_bus = can.Bus(interface="virtual", channel=name)
     node_bus = can.Bus(interface="virtual", channel=name)
-    node = CanNode(config, 1, node_bus, lockstep=True)
+    node = CanNode(config, 1, node_bus, lockstep=True, service=service)
     codec = Codec()
     node.start()
     out = []
@@ -96,18 +106,34 @@ class Feeder:
         self.thread.join()
 
 
-def realtime(config: PlatoonConfig, seconds: float) -> tuple[list[float], int, float]:
+def realtime(
+    config: PlatoonConfig, seconds: float, service: bool = False
+) -> tuple[list[float], int, float, list[float]]:
     """Run all of config's vehicles as real-time nodes on separate virtual buses for ``seconds``.
 
-    Returns the inter-arrival times of vehicle 1's commands, the total overruns and the fraction
-    of the expected commands that were sent.
+    Returns the inter-arrival times of vehicle 1's commands, the total overruns, the fraction of
+    the expected commands that were sent and the lateness of vehicle 1's ticks [s]. ``service``:
+    each node reports its ticks to a :class:`NodeService` (GC kept out of the tick).
     """
     n = config.vehicles
     names = [channel() for _ in range(n)]
     node_buses = [can.Bus(interface="virtual", channel=name) for name in names]
     feed_buses = [can.Bus(interface="virtual", channel=name) for name in names]
     arrivals: list[float] = []
-    nodes = [CanNode(config, i, node_buses[i - 1]) for i in range(1, n + 1)]
+    period = 1.0 / config.rate_hz
+    nodes = [
+        CanNode(config, i, node_buses[i - 1], service=NodeService(period) if service else None)
+        for i in range(1, n + 1)
+    ]
+    lateness: list[float] = []
+    first = nodes[0]
+    tick = first.driver.on_tick
+
+    def timed_tick(k: int, t: float) -> None:
+        lateness.append(first.driver.lateness)
+        tick(k, t)
+
+    first.driver.on_tick = timed_tick
     probe = can.Notifier(  # vehicle 1's commands, time-stamped on arrival
         feed_buses[0], [lambda msg: arrivals.append(time.perf_counter())], timeout=0.1
     )
@@ -130,42 +156,76 @@ def realtime(config: PlatoonConfig, seconds: float) -> tuple[list[float], int, f
         for bus in node_buses + feed_buses:
             bus.shutdown()
     expected = n * seconds * config.rate_hz
-    return list(np.diff(arrivals)), overruns, (ticks - overruns) / expected
+    return list(np.diff(arrivals)), overruns, (ticks - overruns) / expected, lateness
+
+
+def percentiles(values_us: np.ndarray) -> str:
+    return (
+        f"p50 {np.median(values_us):.0f} us, p99 {np.percentile(values_us, 99):.0f} us, "
+        f"max {values_us.max():.0f} us"
+    )
+
+
+def measure(base: PlatoonConfig, args: argparse.Namespace, options: bool) -> None:
+    """Latency and 100 Hz tick timing of one node; ``options``: as a real-time node runs."""
+    service = NodeService(1.0 / base.rate_hz) if options else None
+    lat = latency(base, args.samples, service) * 1e6
+    print(
+        f"  latency sensor-in -> command-out (lock-step, virtual bus, {len(lat)} samples): "
+        + percentiles(lat)
+    )
+    one = base.replace("platoon", vehicles=1, rate_hz=100.0)
+    gaps, overruns, served, lateness = realtime(one, args.seconds, service=options)
+    late = np.array(lateness[1:]) * 1e6  # the first tick is due at start
+    jitter = np.abs(np.array(gaps) - 0.01) * 1e6
+    print(f"  tick lateness at 100 Hz (1 node, {len(late)} ticks): " + percentiles(late))
+    print(
+        f"  command inter-arrival jitter at 100 Hz ({len(gaps)} intervals): "
+        + percentiles(jitter)
+        + f"; overruns {overruns}, commands {served:.1%}"
+    )
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=2000)
     parser.add_argument("--seconds", type=float, default=5.0)
+    parser.add_argument("--realtime", type=int, default=50, help="SCHED_FIFO priority")
+    parser.add_argument(
+        "--cpu", type=int, default=max(os.sched_getaffinity(0)), help="CPU to pin to"
+    )
+    parser.add_argument("--no-capacity", action="store_true", help="skip the capacity search")
     args = parser.parse_args()
     base = load_config(CONFIG)
+    print(f"plain process ({os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}):")
+    measure(base, args, options=False)
+    if not args.no_capacity:
+        capacity(base, args.seconds)
 
-    lat = latency(base, args.samples) * 1e6
+    applied = apply_realtime(args.realtime, args.cpu)  # the threads started from now inherit it
+    gc.collect()
+    gc.freeze()
+    gc.disable()
     print(
-        f"latency sensor-in -> command-out (lock-step, virtual bus, {len(lat)} samples): "
-        f"median {np.median(lat):.0f} us, p99 {np.percentile(lat, 99):.0f} us"
+        f"with --realtime {args.realtime} --cpu {args.cpu} and the GC frozen "
+        f"({'applied' if applied else 'NOT all applied: see the warning'}; load average "
+        f"{os.getloadavg()[0]:.2f}):"
     )
+    measure(base, args, options=True)
+    return 0
 
-    one = base.replace("platoon", vehicles=1, rate_hz=100.0)
-    gaps, overruns, served = realtime(one, args.seconds)
-    jitter = np.abs(np.array(gaps) - 0.01) * 1e6
-    print(
-        f"tick jitter at 100 Hz (1 node, {len(gaps)} intervals): p50 {np.median(jitter):.0f} us, "
-        f"p99 {np.percentile(jitter, 99):.0f} us, max {jitter.max():.0f} us; "
-        f"overruns {overruns}, commands {served:.1%}"
-    )
 
+def capacity(base: PlatoonConfig, seconds: float) -> None:
     best = 0
     for n in (1, 5, 10, 20, 40, 60, 80, 120):
         config = base.replace("platoon", vehicles=n, rate_hz=100.0)
-        _, overruns, served = realtime(config, min(args.seconds, 3.0))
+        _, overruns, served, _ = realtime(config, min(seconds, 3.0))
         ok = served >= 0.99  # <= 1 % of the deadlines missed (the machine is shared)
         print(f"  {n:4d} nodes at 100 Hz: overruns {overruns}, commands {served:.1%}")
         if not ok:
             break
         best = n
-    print(f"capacity: {best} vehicles served at 100 Hz in real time by one process")
-    return 0
+    print(f"  capacity: {best} vehicles served at 100 Hz in real time by one process")
 
 
 if __name__ == "__main__":
