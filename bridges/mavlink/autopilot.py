@@ -239,7 +239,7 @@ class RoverAutopilot:
         elif interval_us < self.params.min_interval * 1e6 - 0.5:
             return mavlink.MAV_RESULT_DENIED  # faster than the autopilot's loop streams
         else:
-            self.intervals[msg_id] = interval_us * 1e-6
+            self.intervals[msg_id] = interval_us / 1e6
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _setpoint_arrived(self, t: float) -> None:

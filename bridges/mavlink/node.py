@@ -188,6 +188,7 @@ class _Command:
         self.next_try = -math.inf
         self.result: int | None = None  # COMMAND_ACK result of the current attempt
         self.last_result: int | None = None  # the latest answer of any attempt
+        self.refused = False  # the current attempt was refused (its retry is scheduled)
 
     def done(self) -> bool:
         if self.achieved is not None:
@@ -451,9 +452,11 @@ class MavlinkNode(Background):
         if result is not None:
             head.last_result = result
         if result in _REFUSALS or result == mavlink.MAV_RESULT_UNSUPPORTED:
+            head.refused = True
             self._refused(head, result, now)
         elif now >= head.next_try:
-            if head.attempts and not self._may_retry(head, head.last_result, now):
+            unanswered = head.attempts and not head.refused  # or accepted without effect
+            if unanswered and not self._may_retry(head, head.last_result, now):
                 return
             self._send_command(head, now)
 
@@ -461,6 +464,7 @@ class MavlinkNode(Background):
         head.attempts += 1
         head.started = now if head.started is None else head.started
         head.next_try = now + RETRY_PERIOD
+        head.refused = False
         self._autopilot_text = None
         self.link.send(
             mavlink.MAVLink_command_long_message(
@@ -529,7 +533,7 @@ class MavlinkNode(Background):
         self._report(mavlink.MAV_SEVERITY_ERROR, f"PPC{self.options.vehicle}: {head.name} {what}")
 
     def _stream_accepted(self, head: _Command) -> None:
-        msg_id, interval = int(head.params[0]), head.params[1] * 1e-6
+        msg_id, interval = int(head.params[0]), head.params[1] / 1e6
         self.stream_intervals[msg_id] = interval
         if interval > 1.0 / self.rate_hz + 1e-6:
             self._report(
@@ -584,7 +588,8 @@ class MavlinkNode(Background):
         if self._clear_requested:
             self._clear_requested = False
             if self.fault is not None:
-                self.fault = None
+                self.fault, self._out_of_control = None, False
+                self.engaged_at = None  # engage afresh, after the start-up checks
                 self._report(mavlink.MAV_SEVERITY_NOTICE, f"PPC{i}: fault cleared (MAV_CMD_USER_1)")
         if not (self.armed and is_guided(self.autopilot_type or 0, self.custom_mode)):
             if self.engaged_at is not None:
