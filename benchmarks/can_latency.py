@@ -137,9 +137,7 @@ def realtime(
     probe = can.Notifier(  # vehicle 1's commands, time-stamped on arrival
         feed_buses[0], [lambda msg: arrivals.append(time.perf_counter())], timeout=0.1
     )
-    feed_buses[0].set_filters(
-        [{"can_id": Codec().arbitration_id(Command, 1), "can_mask": 0x7FF, "extended": False}]
-    )
+    feed_buses[0].set_filters([Codec().acceptance_filter(Command, 1)])
     try:
         with Feeder(feed_buses, config.rate_hz):
             for node in nodes:

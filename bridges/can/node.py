@@ -40,6 +40,7 @@ from bridges.can.codec import (
     RearRange,
     Speed,
 )
+from bridges.can.v2v import V2VLink
 from bridges.runtime import (
     Freshness,
     LockStepDriver,
@@ -118,12 +119,22 @@ class CanNode:
         }
         self._sync_id = self.codec.arbitration_id(PlantSync, 0)
         self._notifier: can.Notifier | None = None
+        # V2V (predecessor and leader state via the radio); stamps in the plant's time under
+        # lock-step, else in the platoon's synchronised wall clock
+        self.v2v = V2VLink(
+            self.codec, vehicle, self.controller, platoon_clock=None if lockstep else time.time
+        )
 
     # --- life cycle ----------------------------------------------------------------------------
     def can_filters(self) -> list[dict[str, Any]]:
         """Acceptance filters for this node's frames (hardware filters on SocketCAN)."""
-        ids = [*self._sensor_ids, self._sync_id]
-        return [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
+        codec, own = self.codec, self.inputs.timeouts
+        sensors = ((FrontRange, "front"), (RearRange, "rear"), (Speed, "speed"))
+        return [
+            *(codec.acceptance_filter(cls, self.vehicle) for cls, key in sensors if key in own),
+            codec.acceptance_filter(PlantSync, 0),
+            *self.v2v.filters(),
+        ]
 
     def start(self) -> None:
         """Install the bus filters, start receiving and ticking."""
@@ -149,6 +160,8 @@ class CanNode:
     # --- receive -------------------------------------------------------------------------------
     def _on_message(self, msg: can.Message) -> None:
         try:
+            if self.v2v.on_message(msg):
+                return
             key = self._sensor_ids.get(msg.arbitration_id)
             if key is None and msg.arbitration_id != self._sync_id:
                 return  # another node's frame on a shared bus without hardware filters
@@ -173,6 +186,9 @@ class CanNode:
         rear = inputs.get("rear", now) if "rear" in inputs.timeouts else None
         speed = inputs.get("speed", now) if "speed" in inputs.timeouts else None
         controller = self.controller
+        # V2V frames go out before the command; in kinematic mode the own speed is the last v_d
+        for frame in self.v2v.tick(t, controller.output if speed is None else speed):
+            self._send(frame)
         if not controller.engaged and not inputs.stale(now) and self._refuse(front, rear):
             output, flags, margin = controller.safe_command, int(Status.NOT_ENGAGED), 0.0
         else:
