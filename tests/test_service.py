@@ -280,3 +280,11 @@ def test_the_unit_passes_systemd_analyze_verify(tmp_path, extra):
     )
     assert result.returncode == 0, result.stderr
     assert name not in result.stderr, result.stderr  # no warnings about our unit
+
+
+def test_a_mavlink_unit_on_a_serial_port_joins_dialout_and_needs_the_network_otherwise(tmp_path):
+    node = ["--config", str(CONFIG / "ir_robots_50hz.yaml"), "--vehicle", "1"]
+    serial = unit_text(tmp_path, "mavlink", *node, "--url", "/dev/ttyAMA0", "--baud", "921600")
+    assert "SupplementaryGroups=dialout\n" in serial and "Type=notify\n" in serial
+    udp = unit_text(tmp_path, "mavlink", *node, "--url", "udpout:127.0.0.1:14560")
+    assert "dialout" not in udp and "After=network-online.target\n" in udp
