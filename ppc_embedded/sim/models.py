@@ -7,6 +7,7 @@ Shared by the batch simulator (:mod:`ppc_embedded.sim.engine`) and the plants on
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -14,9 +15,17 @@ from typing import Protocol
 import numpy as np
 
 from ppc_embedded.config import ConfigError, PlatoonConfig
-from ppc_embedded.sim.scenario import LeaderSpec, SensorSpec, SimulationSpec, simulation_spec
+from ppc_embedded.sim.scenario import (
+    LeaderSpec,
+    SensorSpec,
+    SimulationSpec,
+    VehicleSpec,
+    simulation_spec,
+)
 
 __all__ = [
+    "Actuation",
+    "CommandDelay",
     "ConstantLeader",
     "CsvLeader",
     "DynamicVehicles",
@@ -27,7 +36,20 @@ __all__ = [
     "RangeSensor",
     "build_plant",
     "make_leader",
+    "slew",
+    "speed_response",
 ]
+
+RESPONSE_PARAMETERS = (
+    "motor_lag",
+    "max_speed",
+    "natural_frequency",
+    "damping",
+    "max_accel",
+    "max_decel",
+    "lead_time",
+)
+TIME_TOLERANCE = 1e-9  # s: delayed-command changes closer than this to a step boundary snap to it
 
 
 class Leader(Protocol):
@@ -202,19 +224,126 @@ class RangeSensor:
         return gaps
 
 
+class CommandDelay:
+    """Dead time: a delay line of commands keyed on plant time.
+
+    A command pushed at plant time ``t`` is in force from ``t + dead_time`` until the next one;
+    before the first one arrives the ``initial`` command holds. Between two change times the
+    delayed command is constant, so the plant integrates each piece with a held command.
+    """
+
+    def __init__(self, dead_time: float, initial: np.ndarray) -> None:
+        self.dead_time = dead_time
+        self.current = np.array(initial, dtype=float)
+        self._queue: deque[tuple[float, np.ndarray]] = deque()
+
+    def push(self, t: float, command) -> None:
+        self._queue.append((t + self.dead_time, np.array(command, dtype=float)))
+
+    def at(self, t: float) -> np.ndarray:
+        """The command in force at ``t`` (times never go backwards)."""
+        queue = self._queue
+        while queue and queue[0][0] <= t + TIME_TOLERANCE:
+            self.current = queue.popleft()[1]
+        return self.current
+
+    def next_change(self) -> float:
+        return self._queue[0][0] if self._queue else math.inf
+
+
+def slew(r: np.ndarray, target: np.ndarray, s: float, rise: float, fall: float) -> np.ndarray:
+    """``r`` moved toward ``target`` for ``s`` seconds at ``rise`` per second while ``|r|`` grows
+    and ``fall`` while it shrinks (through zero: ``fall`` down to 0, then ``rise``)."""
+    if s == 0:
+        return r
+    direction = np.sign(target - r)
+    with np.errstate(invalid="ignore"):
+        towards_zero = direction * r < 0  # |r| shrinks first
+        crossing = towards_zero & (r * target < 0)
+        rate = np.where(towards_zero, fall, rise)
+        moved = r + direction * np.minimum(np.abs(target - r), rate * s)
+        to_zero = np.abs(r) / fall
+        beyond = np.sign(target) * np.minimum(np.abs(target), rise * (s - to_zero))
+        crossed = np.where(s <= to_zero, r - np.sign(r) * fall * s, beyond)
+    return np.where(crossing, crossed, moved)
+
+
+class Actuation:
+    """What happens between a follower's command and its motion (``simulation.vehicle``).
+
+    Kinematic (speed set-point) vehicles: dead time, ``|v| <= max_speed``, the set-point slewed
+    at ``max_accel`` / ``max_decel`` (as ArduPilot's ATC_ACCEL_MAX / ATC_DECEL_MAX slew the
+    desired speed), then a first-order (``v' = (r - v) / motor_lag``) or second-order speed
+    response ``V/R = wn^2 (1 + lead s) / (s^2 + 2 zeta wn s + wn^2)`` (``lead`` > 0: the zero of
+    a PI speed loop, overshoot with a slow return), optionally stopping at a zero set-point
+    instead of reversing through it (``stop_at_zero``). Dynamic (force) vehicles: dead time, the
+    force slewed at ``force_rate``, then a first-order actuator lag (none when 0) into eq.
+    (nonlinear_dynamics). The defaults (no dead time, no limits, first order) are exactly the
+    paper's vehicles.
+    """
+
+    def __init__(self, followers, vehicle: VehicleSpec, v0: np.ndarray) -> None:
+        self.followers = followers
+        self.kinematic = followers.kinematic
+        self.dead_time = vehicle.dead_time
+        if self.kinematic:
+            self.max_speed = vehicle.max_speed
+            self.rise, self.fall = vehicle.max_accel, vehicle.max_decel
+            self.second_order = vehicle.response == "second"
+            self.lag = vehicle.motor_lag
+            self.wn, self.zeta = vehicle.natural_frequency, vehicle.damping
+            self.lead = vehicle.lead_time
+            self.stops = vehicle.stop_at_zero
+            initial = np.array(v0, dtype=float)
+            self.z = np.zeros_like(initial) if self.second_order else None  # acceleration
+        else:
+            self.rise = self.fall = vehicle.force_rate
+            self.lag = vehicle.actuator_lag
+            self.stops = False
+            initial = -followers.drag(np.asarray(v0, dtype=float))  # holds the initial speeds
+            self.z = initial.copy() if self.lag > 0 else None  # the applied force
+        self.delay = CommandDelay(self.dead_time, initial)
+        self.r = self.target(initial)
+        self.slewed = not (np.all(np.isinf(self.rise)) and np.all(np.isinf(self.fall)))
+
+    def target(self, command: np.ndarray) -> np.ndarray:
+        if self.kinematic:
+            return np.clip(command, -self.max_speed, self.max_speed)
+        return command
+
+    def derivative(self, t: float, v: np.ndarray, z, r: np.ndarray):
+        """(v', z') for speeds ``v``, extra state ``z`` and the slewed command ``r``."""
+        if self.kinematic:
+            if self.second_order:  # z = x' with v = x + lead x'
+                jerk = self.wn * self.wn * (r - v + self.lead * z) - 2.0 * self.zeta * self.wn * z
+                return z + self.lead * jerk, jerk
+            return (r - v) / self.lag, None
+        if z is None:
+            return self.followers.acceleration(t, v, r), None
+        return self.followers.acceleration(t, v, z), (r - z) / self.lag
+
+
+def _step(x, h: float, k):
+    return None if x is None else x + h * k
+
+
 class Plant:
     """Leader (index 0) and N followers; RK4 integration with the command held constant.
 
-    State: positions ``p`` and speeds ``v`` of length N+1. The leader follows its profile
-    exactly (``v_0 = leader.speed(t)``, ``p_0`` integrated with the same RK4).
+    State: positions ``p`` and speeds ``v`` of length N+1, plus the followers' actuation state
+    (:class:`Actuation`: delay line, slewed command, acceleration or applied force). The leader
+    follows its profile exactly (``v_0 = leader.speed(t)``, ``p_0`` integrated with the same RK4).
     """
 
-    def __init__(self, leader: Leader, followers, p: np.ndarray, v: np.ndarray) -> None:
+    def __init__(
+        self, leader: Leader, followers, p: np.ndarray, v: np.ndarray, vehicle: VehicleSpec = None
+    ) -> None:
         self.leader = leader
         self.followers = followers
         self.t = 0.0
         self.p = np.array(p, dtype=float)
         self.v = np.array(v, dtype=float)
+        self.actuation = Actuation(followers, vehicle or VehicleSpec(), self.v[1:])
 
     @property
     def gaps(self) -> np.ndarray:
@@ -222,27 +351,61 @@ class Plant:
         return self.p[:-1] - self.p[1:]
 
     def advance(self, dt: float, command: np.ndarray, substeps: int = 1) -> None:
-        """Integrate over ``dt`` with the followers' command held (zero-order hold)."""
+        """Integrate over ``dt`` with the followers' command held (zero-order hold); the
+        command takes effect after the dead time, and a sub-step is split where the delayed
+        command changes."""
         h = dt / substeps
-        speed = self.leader.speed
-        accel = self.followers.acceleration
-        p, v = self.p, self.v
+        delay = self.actuation.delay
+        delay.push(self.t, command)
         for _ in range(substeps):
-            t = self.t
-            v0, v0_mid, v0_end = speed(t), speed(t + 0.5 * h), speed(t + h)
-            follower = v[1:]
-            k1 = accel(t, follower, command)
-            v2 = follower + (0.5 * h) * k1
-            k2 = accel(t + 0.5 * h, v2, command)
-            v3 = follower + (0.5 * h) * k2
-            k3 = accel(t + 0.5 * h, v3, command)
-            v4 = follower + h * k3
-            k4 = accel(t + h, v4, command)
-            p[0] += (h / 6.0) * (v0 + 4.0 * v0_mid + v0_end)
-            p[1:] += (h / 6.0) * (follower + 2.0 * (v2 + v3) + v4)
-            v[1:] = follower + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
-            v[0] = v0_end
-            self.t = t + h
+            end = self.t + h
+            command_now = delay.at(self.t)
+            change = delay.next_change()
+            if change >= end - TIME_TOLERANCE:
+                self._rk4(self.t, h, command_now)
+                continue
+            while change < end - TIME_TOLERANCE:  # pieces of constant delayed command
+                self._rk4(self.t, change - self.t, command_now)
+                command_now = delay.at(self.t)
+                change = delay.next_change()
+            self._rk4(self.t, end - self.t, command_now)
+
+    def _rk4(self, t: float, h: float, command: np.ndarray) -> None:
+        """One RK4 step of length ``h`` from ``t`` with the (delayed) command held."""
+        act = self.actuation
+        speed = self.leader.speed
+        f = act.derivative
+        target = act.target(command)
+        if act.slewed:
+            r1 = act.r
+            r2 = slew(r1, target, 0.5 * h, act.rise, act.fall)
+            r4 = slew(r1, target, h, act.rise, act.fall)
+        else:
+            r1 = r2 = r4 = target
+        p, v, z = self.p, self.v, act.z
+        v0, v0_mid, v0_end = speed(t), speed(t + 0.5 * h), speed(t + h)
+        follower = v[1:]
+        k1, j1 = f(t, follower, z, r1)
+        v2, z2 = follower + (0.5 * h) * k1, _step(z, 0.5 * h, j1)
+        k2, j2 = f(t + 0.5 * h, v2, z2, r2)
+        v3, z3 = follower + (0.5 * h) * k2, _step(z, 0.5 * h, j2)
+        k3, j3 = f(t + 0.5 * h, v3, z3, r2)
+        v4, z4 = follower + h * k3, _step(z, h, j3)
+        k4, j4 = f(t + h, v4, z4, r4)
+        p[0] += (h / 6.0) * (v0 + 4.0 * v0_mid + v0_end)
+        p[1:] += (h / 6.0) * (follower + 2.0 * (v2 + v3) + v4)
+        speeds = follower + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+        if z is not None:
+            act.z = z + (h / 6.0) * (j1 + 2.0 * (j2 + j3) + j4)
+        if act.stops:  # a zero set-point brakes to a standstill, never through it
+            stopped = (r4 == 0) & (speeds * follower < 0)
+            speeds[stopped] = 0.0
+            if act.z is not None:
+                act.z[stopped] = 0.0
+        v[1:] = speeds
+        act.r = r4
+        v[0] = v0_end
+        self.t = t + h
 
 
 def build_plant(
@@ -259,4 +422,35 @@ def build_plant(
     leader = make_leader(spec.leader)
     p = np.concatenate([[0.0], -np.cumsum(spec.initial_gaps)])
     v = np.concatenate([[leader.speed(0.0)], spec.initial_speeds])
-    return Plant(leader, followers, p, v), RangeSensor(spec.sensor, rng)
+    return Plant(leader, followers, p, v, spec.vehicle), RangeSensor(spec.sensor, rng)
+
+
+def speed_response(
+    vehicle: VehicleSpec, times: np.ndarray, commands: np.ndarray, v0: float = 0.0
+) -> np.ndarray:
+    """Speeds of a kinematic vehicle at ``times`` when ``commands[k]`` is sent at ``times[k]``
+    and held until the next (the ``simulation.vehicle`` model, as in the plant).
+
+    The response parameters of ``vehicle`` (all but ``dead_time``) may be arrays of M
+    candidates; the result is then (len(times), M), one column per candidate.
+    """
+    times = np.asarray(times, dtype=float)
+    columns = np.broadcast(
+        *(np.asarray(getattr(vehicle, name)) for name in RESPONSE_PARAMETERS)
+    ).shape
+    m = columns[0] if columns else 1
+    plant = Plant(
+        ConstantLeader(0.0),
+        KinematicRobots(m, vehicle.motor_lag, vehicle.max_speed),
+        np.zeros(m + 1),
+        np.concatenate([[0.0], np.full(m, v0)]),
+        vehicle,
+    )
+    speeds = np.empty((len(times), m))
+    speeds[0] = v0
+    command = np.empty(m)
+    for k in range(len(times) - 1):
+        command[:] = commands[k]
+        plant.advance(times[k + 1] - times[k], command)
+        speeds[k + 1] = plant.v[1:]
+    return speeds if columns else speeds[:, 0]

@@ -15,8 +15,22 @@ simulation:
     disturbance_amplitude: [1000, 1500]   # N, w = A sin(omega t + phi)
     disturbance_frequency: [6.2832, 12.5664]  # rad/s
     disturbance_phase: [0.0, 6.2832]  # rad
-    motor_lag: 0.1                    # kinematic mode: first-order speed response [s]
-    max_speed: 0.5                    # kinematic mode: |v| the motor controller can reach
+    dead_time: 0.0                    # s from a command to its first effect (both modes)
+    # kinematic mode (speed set-points): |v_cmd| <= max_speed, slewed at max_accel/max_decel,
+    # then a first- or second-order speed response
+    motor_lag: 0.1                    # response first: v' = (r - v) / motor_lag [s]
+    max_speed: 0.5                    # |v| the motor controller can reach [m/s]
+    response: first                   # first | second: v'' = wn^2 (r - v) - 2 zeta wn v'
+    natural_frequency: null           # wn [rad/s], response second only (required)
+    damping: null                     # zeta [-], response second only (required)
+    lead_time: 0.0                    # T [s] of a zero: V/R = wn^2 (1 + T s) / (s^2 + 2 zeta wn
+                                      #   s + wn^2), response second only (a PI speed loop)
+    stop_at_zero: false               # a zero set-point brakes to a standstill, never reverses
+    max_accel: null                   # m/s^2 while |r| grows; null = unlimited
+    max_decel: null                   # m/s^2 while |r| shrinks; null = unlimited
+    # dynamic mode (force commands): slewed at force_rate, then a first-order actuator lag
+    actuator_lag: 0.0                 # s, 0 = none
+    force_rate: null                  # N/s; null = unlimited
   sensor:                  # range sensors (front and rear), applied to the true gaps
     noise: 0.0             # standard deviation [m]
     quantisation: 0.0      # resolution [m], 0 = none
@@ -25,6 +39,10 @@ simulation:
     max_range: null        # above: invalid (NaN); null = unlimited
     rate_hz: null          # sample-and-hold rate; null = every control tick
 ```
+
+The defaults are the paper's vehicles. ``ppc identify`` fits the vehicle response keys from a
+recorded step response; the ``accurate`` integrator accepts only the defaults (it has no state
+for a delay line or a second-order response).
 """
 
 from __future__ import annotations
@@ -65,6 +83,44 @@ class VehicleSpec:
     disturbance_phase: tuple[float, float] = (0.0, TWO_PI)
     motor_lag: float = 0.1
     max_speed: float = 0.5
+    dead_time: float = 0.0
+    response: str = "first"
+    natural_frequency: float = math.nan
+    damping: float = math.nan
+    max_accel: float = math.inf
+    max_decel: float = math.inf
+    lead_time: float = 0.0
+    stop_at_zero: bool = False
+    actuator_lag: float = 0.0
+    force_rate: float = math.inf
+
+    @property
+    def paper(self) -> bool:
+        """No dead time, no limits, first order: the vehicles of the paper (and of the
+        ``accurate`` integrator)."""
+        return (
+            self.dead_time == 0
+            and self.response == "first"
+            and not self.stop_at_zero
+            and math.isinf(self.max_accel)
+            and math.isinf(self.max_decel)
+            and self.actuator_lag == 0
+            and math.isinf(self.force_rate)
+        )
+
+
+RESPONSES = ("first", "second")
+KINEMATIC_ONLY = (
+    "response",
+    "natural_frequency",
+    "damping",
+    "lead_time",
+    "max_accel",
+    "max_decel",
+    "stop_at_zero",
+)
+SECOND_ORDER_ONLY = ("natural_frequency", "damping", "lead_time")
+DYNAMIC_ONLY = ("actuator_lag", "force_rate")
 
 
 @dataclass(frozen=True)
@@ -165,6 +221,47 @@ class _SpecParser:
             raise self.error(key, f"must be a number or a list of {n} numbers, got {value!r}")
         return tuple(self.number(v, key) for v in value)
 
+    def limit(self, v: dict[str, Any], key: str) -> float:
+        value = v.get(key)
+        return math.inf if value is None else self.number(value, f"vehicle.{key}", gt=0)
+
+    def response(self, v: dict[str, Any]) -> dict[str, Any]:
+        """The speed or actuator response keys of ``simulation.vehicle`` (module doc)."""
+        wrong = DYNAMIC_ONLY if self.config.mode == "kinematic" else KINEMATIC_ONLY
+        for key in wrong:
+            if key in v:
+                raise self.error(f"vehicle.{key}", f"not used in {self.config.mode} mode")
+        found: dict[str, Any] = {
+            "dead_time": self.number(v.get("dead_time", 0.0), "vehicle.dead_time", ge=0)
+        }
+        if self.config.mode == "dynamic":
+            found["actuator_lag"] = self.number(
+                v.get("actuator_lag", 0.0), "vehicle.actuator_lag", ge=0
+            )
+            found["force_rate"] = self.limit(v, "force_rate")
+            return found
+        response = v.get("response", "first")
+        if response not in RESPONSES:
+            raise self.error("vehicle.response", f"must be one of {', '.join(RESPONSES)}")
+        found["response"] = response
+        for key in SECOND_ORDER_ONLY:
+            if response != "second":
+                if key in v:
+                    raise self.error(f"vehicle.{key}", "only with response: second")
+            elif key == "lead_time":
+                found[key] = self.number(v.get(key, 0.0), f"vehicle.{key}", ge=0)
+            elif key not in v:
+                raise self.error(f"vehicle.{key}", "required by response: second")
+            else:
+                found[key] = self.number(v[key], f"vehicle.{key}", gt=0)
+        found["max_accel"] = self.limit(v, "max_accel")
+        found["max_decel"] = self.limit(v, "max_decel")
+        stops = v.get("stop_at_zero", False)
+        if not isinstance(stops, bool):
+            raise self.error("vehicle.stop_at_zero", f"must be true or false, got {stops!r}")
+        found["stop_at_zero"] = stops
+        return found
+
     def parse(self) -> SimulationSpec:
         unknown = sorted(set(self.data) - _SECTIONS, key=str)
         if unknown:
@@ -234,9 +331,16 @@ class _SpecParser:
             max_speed=self.number(
                 v.get("max_speed", defaults.max_speed), "vehicle.max_speed", gt=0
             ),
+            **self.response(v),
         )
         if vehicle.mass[0] <= 0:
             raise self.error("vehicle.mass", "must be > 0")
+        if integrator == "accurate" and not vehicle.paper:
+            raise self.error(
+                "integrator",
+                "accurate needs the paper's vehicles (no dead_time, limits, second-order "
+                "response or actuator lag): use sampled",
+            )
 
         s = self.mapping("sensor", set(SensorSpec.__dataclass_fields__))
         max_range = s.get("max_range")
