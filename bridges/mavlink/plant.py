@@ -47,6 +47,7 @@ from bridges.mavlink.protocol import (
 from bridges.runtime import Shutdown, Ticker
 from ppc_embedded.config import ConfigError, PlatoonConfig, load_config
 from ppc_embedded.sim.models import Leader, RangeSensor, build_plant
+from ppc_embedded.sim.runfile import column_names
 from ppc_embedded.sim.scenario import simulation_spec
 
 __all__ = ["MavlinkRoverPlant", "add_arguments", "run"]
@@ -427,23 +428,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="s the rovers must be armed in GUIDED before the leader starts",
     )
     add_signing_arguments(parser)
-    parser.add_argument("--csv", help="write t, leader and follower positions, speeds, gaps")
+    parser.add_argument("--csv", help="write the true states in the run-file layout (ppc plot)")
 
 
 class _CsvLog:
+    """``--csv``: the run-file layout of ``ppc simulate`` (:mod:`ppc_embedded.sim.runfile`), so
+    ``ppc plot`` reads it: true ``p``, ``v`` (index 0 = leader), ``gap`` at the end of each
+    step, ``u`` the along-track speed target the autopilots applied over that step, ``flags``
+    -1 (the plant does not see the controllers' status)."""
+
     def __init__(self, path: str, n: int) -> None:
         self.file = open(path, "w", newline="", encoding="utf-8")  # noqa: SIM115 (closed in close)
         self.writer = csv.writer(self.file)
-        self.writer.writerow(
-            ["t"]
-            + [f"p{i}" for i in range(n + 1)]
-            + [f"v{i}" for i in range(n + 1)]
-            + [f"gap{i}" for i in range(1, n + 1)]
-        )
+        self.writer.writerow(column_names(n))
+        self.unknown_flags = ["-1"] * n
 
     def __call__(self, plant: MavlinkRoverPlant) -> None:
         p = plant.plant
-        self.writer.writerow([f"{p.t:.4f}", *(f"{x:.5f}" for x in (*p.p, *p.v, *p.gaps))])
+        headings = np.array([ap.heading for ap in plant.autopilots])
+        applied = plant.body_speed * np.cos(headings)
+        values = (*p.p, *p.v, *p.gaps, *applied)
+        self.writer.writerow([f"{p.t:.4f}", *(f"{x:.5f}" for x in values), *self.unknown_flags])
 
     def close(self) -> None:
         self.file.close()

@@ -53,10 +53,8 @@ def platoon_factory() -> Iterator[Callable[..., Platoon]]:
         platoon.plant = plant
         created.append(platoon)
         for i, url in enumerate(plant.urls, start=1):
-            extra = node_options(i) if node_options else {}
-            options = NodeOptions(
-                vehicle=i, url=url, clock=clock, arm=True, set_mode=GUIDED, **extra
-            )
+            extra = {"arm": True, "set_mode": GUIDED, **(node_options(i) if node_options else {})}
+            options = NodeOptions(vehicle=i, url=url, clock=clock, **extra)
             platoon.ticks[i] = []
             platoon.nodes.append(MavlinkNode(config, options, on_tick=platoon.ticks[i].append))
         return platoon

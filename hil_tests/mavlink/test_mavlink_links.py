@@ -16,7 +16,9 @@ from mavlink_hil import HIL_CONFIG, Platoon, run_lockstep, wait_until
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from bridges.mavlink.link import Link
+from bridges.mavlink.node import STATES
 from bridges.mavlink.protocol import setpoint_message
+from ppc_embedded.sim.runfile import column_names, read_run
 
 ROOT = Path(__file__).resolve().parents[2]
 KEY = bytes(range(32))
@@ -151,13 +153,15 @@ def test_receive_never_raises_on_garbage(garbage: list[bytes]):
 
 
 def test_cli_plant_and_node(tmp_path):
-    """``ppc plant mavlink`` and ``ppc node mavlink`` as processes, real time, a few seconds."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    """``ppc plant mavlink`` and ``ppc node mavlink`` as processes, real time, a few seconds;
+    both CSVs are in the run-file layout, and ``ppc plot`` judges the plant's."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
     ppc = [sys.executable, "-m", "ppc_embedded.cli"]
-    csv_path = tmp_path / "plant.csv"
+    csv_path, node_csv = tmp_path / "plant.csv", tmp_path / "node.csv"
     plant = subprocess.Popen(
         [*ppc, "plant", "mavlink", "--config", str(HIL_CONFIG), "--port-base", "0",
-         "--duration", "8", "--csv", str(csv_path)],
+         "--duration", "8", "--csv", str(csv_path),
+         "--init-time", "0", "--position-time", "0", "--min-interval", "0.02"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT,
     )  # fmt: skip
     node = None
@@ -167,11 +171,13 @@ def test_cli_plant_and_node(tmp_path):
         assert match, f"no rover URL in {line!r}"
         node = subprocess.run(
             [*ppc, "node", "mavlink", "--config", str(HIL_CONFIG), "--vehicle", "1",
-             "--url", match.group(1), "--arm", "--set-mode", "GUIDED", "--duration", "5"],
+             "--url", match.group(1), "--arm", "--set-mode", "GUIDED", "--duration", "5",
+             "--csv", str(node_csv)],
             capture_output=True, text=True, env=env, cwd=ROOT, timeout=60,
         )  # fmt: skip
         assert node.returncode == 0, node.stderr
         assert "autopilot found: system 1" in node.stderr
+        assert "engaged, front gap" in node.stderr
         assert plant.wait(timeout=60) == 0, plant.stderr.read()
     finally:
         if plant.poll() is None:
@@ -180,4 +186,13 @@ def test_cli_plant_and_node(tmp_path):
         plant.stdout.close()
         plant.stderr.close()
     rows = csv_path.read_text().splitlines()
-    assert rows[0].startswith("t,p0,") and len(rows) > 100
+    assert rows[0] == ",".join(column_names(4)) and len(rows) > 100
+    recorded = read_run(node_csv)
+    assert recorded["p"].shape[1] == 5 and np.any(recorded["state"][:, 0] == STATES.index("active"))
+    assert np.all(np.isnan(recorded["gap"][:, 1:]))  # node 1 records only its own gap
+    plot = subprocess.run(
+        [*ppc, "plot", str(HIL_CONFIG), str(csv_path), "--out", str(tmp_path)],
+        capture_output=True, text=True, env=env, cwd=ROOT, timeout=120,
+    )  # fmt: skip
+    assert plot.returncode in (0, 1), plot.stderr  # 1: a funnel not held (3 of 4 never drove)
+    assert list(tmp_path.glob("*.png")), plot.stdout
