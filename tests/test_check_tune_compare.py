@@ -1,14 +1,10 @@
-"""ppc check, ppc tune and ppc compare: estimates, verdicts, the search, the comparison."""
+"""ppc check and ppc tune: estimates, verdicts, the search (ppc compare: test_compare.py)."""
 
-import math
-
-import numpy as np
 import pytest
 
 from ppc_embedded.cli import main
 from ppc_embedded.law import funnel_term
 from ppc_embedded.sim.check import check_config, estimate_loops, required_force
-from ppc_embedded.sim.compare import comparison_config, run_case, sigma_min_s
 from ppc_embedded.sim.scenario import simulation_spec
 from ppc_embedded.sim.tune import RULE_LEVELS, design, tune
 from tests.conftest import CONFIG
@@ -85,54 +81,3 @@ def test_tune_says_when_infeasible(paper_pf, tmp_path, capsys):
     )
     assert code == 1 and "infeasible" in capsys.readouterr().out
     assert not (tmp_path / "x.yaml").exists()
-
-
-def test_sigma_min_of_s():
-    for n in (1, 2, 10, 150):
-        assert sigma_min_s(n) == pytest.approx(2 * math.sin(math.pi / (2 * (2 * n + 1))))
-
-
-def test_comparison_settings(paper_pf):
-    config = comparison_config(paper_pf, 25, "bd", 1000.0, 30.0, 3)
-    assert config.vehicles == 25 and config.architecture == "bd"
-    assert config.funnels[0].rho_inf == pytest.approx(0.5 * sigma_min_s(25) / 5.0)
-    assert config.funnels[0].decay == 2.0 and config.velocity_funnel.decay == 2.0
-    assert (config.kp[0], config.kv[0]) == (10.0, 1000.0)
-
-
-def test_compare_runs_ppc_and_linear(tmp_path, capsys):
-    code = main(
-        [
-            "compare",
-            str(CONFIG / "paper_pf.yaml"),
-            "--vehicles",
-            "3",
-            "--rate",
-            "500",
-            "--duration",
-            "6",
-            "--t-s",
-            "3",
-            "--jobs",
-            "1",
-            "--out",
-            str(tmp_path),
-        ]
-    )
-    assert code == 0
-    out = capsys.readouterr().out
-    assert "ppc-pf" in out and "linear-bd" in out
-    rows = np.genfromtxt(
-        tmp_path / "compare.csv", delimiter=",", names=True, dtype=None, encoding="utf-8"
-    )
-    assert len(rows) == 4 and np.isfinite(rows["E_ts"]).all() and (rows["E_ss"] > 0).all()
-    assert (tmp_path / "compare.png").stat().st_size > 10_000
-
-
-def test_linear_baseline_case_differs_from_ppc():
-    ppc = run_case((str(CONFIG / "paper_pf.yaml"), "ppc", "pf", 3, 500.0, 6.0, 3.0, 1, None))
-    linear = run_case(
-        (str(CONFIG / "paper_pf.yaml"), "linear", "pf", 3, 500.0, 6.0, 3.0, 1, (4.0, 8.0))
-    )
-    assert ppc["E_ts"] != linear["E_ts"] and (linear["kp"], linear["kv"]) == (4.0, 8.0)
-    assert (ppc["kp"], ppc["kv"]) == (0.1, 100.0)

@@ -1,26 +1,51 @@
-"""Linear nearest-neighbour platoon laws (the comparison baseline of the paper's Section V-B).
+"""Baseline longitudinal laws on the simulator's plant: the paper's linear laws (Section V-B) and
+the Plexe controllers (ACC, PATH CACC, Ploeg's CACC), behind one interface.
 
-The double-integrator laws of the platoon literature (e.g. Hao and Barooah), for
-``p_i'' = a_i``:
+Every law computes a desired acceleration ``a_i`` per follower; :class:`LongitudinalLaw` turns
+it into a force through feedback linearisation with a wrong model, ``u_i = m_hat_i a_i -
+f_hat_i(v_i)``, where mass and drag coefficients are each off by a factor drawn from ``[1 -
+model_error, 1 + model_error]`` (the disturbance is not compensated), clipped to
+``limits.output``. The laws, for ``p_i'' = a_i`` (gap_i = p_{i-1} - p_i, index 0 = leader):
 
-* PF: ``a_i = kp (p_{i-1} - p_i - Delta_i) + kv (v_{i-1} - v_i)``
-* BD: ``a_i = kp (e_i - e_{i+1}) + kv ((v_{i-1} - v_i) - (v_i - v_{i+1}))``, the last vehicle
-  keeps only its own terms,
+* :class:`LinearBaseline`, PF: ``a_i = kp (gap_i - Delta_i) + kv (v_{i-1} - v_i)``; BD adds
+  ``-kp e_{i+1} - kv (v_i - v_{i+1})`` (Hao and Barooah), the last vehicle keeps its own terms.
+* :class:`ACC` (radar only: gap and range rate), constant time headway ``h``:
+  ``a_i = -(1/h) (v_i - v_{i-1} + lambda (Delta_i + h v_i - gap_i))`` (Rajamani, *Vehicle
+  Dynamics and Control*, 2nd ed., eq. 6.18; Plexe's ``MSCFModel_CC::_acc``, whose 2 m
+  standstill distance is ``Delta_i`` here).
+* :class:`CACC` (PATH, constant spacing), predecessor's and leader's speed and acceleration
+  over V2V: ``a_i = a1 a_{i-1} + a2 a_0 + a3 (v_i - v_{i-1}) + a4 (v_i - v_0) + a5 (Delta_i -
+  gap_i)`` with ``a1 = 1 - C1, a2 = C1, a3 = -(2 xi - C1 (xi + sqrt(xi^2 - 1))) omega_n,
+  a4 = -C1 (xi + sqrt(xi^2 - 1)) omega_n, a5 = -omega_n^2`` (Rajamani eq. 7.39; Plexe's
+  ``_cacc`` and ``recomputeParameters``).
+* :class:`PloegCACC`, time headway ``h``, the predecessor's *desired* acceleration over V2V:
+  ``h u_i' = -u_i + kp (gap_i - Delta_i - h v_i) + kd (v_{i-1} - v_i - h a_i) + u_{i-1}``
+  integrated once per tick (Ploeg, Scheepers, van Nunen, van de Wouw and Nijmeijer, "Design
+  and experimental evaluation of cooperative adaptive cruise control", ITSC 2011; Plexe's
+  ``_ploeg``). The leader sends its acceleration as its ``u_0``.
 
-applied to the nonlinear vehicles through feedback linearisation with a wrong model:
-``u_i = m_hat_i a_i - f_hat_i(v_i)``, where mass and drag coefficients are each off by a factor
-drawn from ``[1 - model_error, 1 + model_error]`` (the disturbance is not compensated). These
-need the neighbours' speeds, which PPC does not.
+Default gains are Plexe's defaults (``MSCFModel_CC``: C1 = 0.5, xi = 1, omega_n = 0.2,
+lambda = 0.1, Ploeg h = 0.5 s, kp = 0.2, kd = 0.7). Accelerations are measured as the speed
+change over the last tick (an accelerometer). V2V goes through :class:`ppc_embedded.sim.v2v.
+Channel` with the config's ``simulation.v2v`` (delay, multi-hop delay of the leader's state,
+loss, outage; ``v2v_delay`` overrides the delay); a message sent in a tick is used in the next
+one at the earliest, and a lost one leaves the receiver with the newest it holds (as Plexe's
+CACC keeps the last packet).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
+
 import numpy as np
 
 from ppc_embedded.config import PlatoonConfig
+from ppc_embedded.controller import Status
 from ppc_embedded.sim.models import DynamicVehicles, Plant
+from ppc_embedded.sim.v2v import Channel, v2v_spec
 
-__all__ = ["LINEAR_GAINS", "LinearBaseline"]
+__all__ = ["ACC", "CACC", "LAWS", "LINEAR_GAINS", "LinearBaseline", "LongitudinalLaw", "PloegCACC"]
 
 # Tuned once at N = 10 on the Section V-A scenario at 1 kHz, seed 1, by `ppc compare
 # --tune-baseline --rate 1000`: grid kp in {1, 2, 4, ..., 64}, kv in {2, 4, ..., 64}, minimising
@@ -30,22 +55,57 @@ __all__ = ["LINEAR_GAINS", "LinearBaseline"]
 # improving E at N = 10; the grid stops at an 8 rad/s position loop, a realistic bandwidth for
 # a vehicle's longitudinal control.
 LINEAR_GAINS = {"pf": (64.0, 64.0), "bd": (64.0, 64.0)}
+SATURATED = int(Status.SATURATED)
 
 
-class LinearBaseline:
-    """Batch controller with the simulator's ``step(t, front, rear, speeds)`` interface."""
+class _Inbox:
+    """The newest V2V information each follower holds: its predecessor's acceleration and the
+    tick it was sent, the leader's speed and acceleration (held while nothing arrives)."""
+
+    def __init__(self, config: PlatoonConfig, plant: Plant, seed: int, delay: float | None):
+        spec = v2v_spec(config)
+        if delay is not None:
+            if not (math.isfinite(delay) and delay >= 0.0):
+                raise ValueError(f"v2v_delay must be a finite delay >= 0 s, got {delay!r}")
+            spec = dataclasses.replace(spec, delay=delay)
+        n = config.vehicles
+        self.dt = 1.0 / config.rate_hz
+        self.channel = Channel(spec, n, self.dt, np.random.default_rng([seed, 3]))
+        self.leader_speed = np.full(n, plant.v[0])  # as if the state at t = 0 had arrived
+        self.leader_accel = np.zeros(n)
+        self.predecessor_accel = np.zeros(n)
+        self.predecessor_tick = np.zeros(n, dtype=np.int64)
+
+    def receive(self, k: int, t: float, speeds: np.ndarray) -> None:
+        leader, predecessor = self.channel.deliver(k, t, speeds)
+        got = np.isfinite(leader[0])
+        self.leader_speed[got] = leader[1][got]
+        self.leader_accel[got] = leader[2][got]
+        got = np.isfinite(predecessor[0])
+        self.predecessor_accel[got] = predecessor[2][got]
+        self.predecessor_tick[got] = np.rint(predecessor[0][got] / self.dt).astype(np.int64)
+
+
+class LongitudinalLaw:
+    """A desired acceleration per follower, applied as a force with a wrong vehicle model.
+
+    The simulator's controller interface: ``step(t, front, rear, speeds) -> outputs`` and
+    ``flags``. Subclasses implement :meth:`acceleration`. ``headway`` is the law's spacing
+    policy ``Delta_i + headway v_i`` (0: constant spacing), for the metrics.
+    """
+
+    headway = 0.0
 
     def __init__(
         self,
         config: PlatoonConfig,
         plant: Plant,
-        kp: float,
-        kv: float,
         model_error: float = 0.15,
         seed: int = 0,
+        v2v_delay: float | None = None,
     ) -> None:
         if not isinstance(plant.followers, DynamicVehicles):
-            raise ValueError("the linear baseline needs the dynamic (force) vehicle model")
+            raise ValueError("the baseline laws need the dynamic (force) vehicle model")
         rng = np.random.default_rng([seed, 2])
         n = config.vehicles
         vehicles = plant.followers
@@ -58,18 +118,129 @@ class LinearBaseline:
             self.mass, wrong(vehicles.drag_linear), wrong(vehicles.drag_quadratic), 0.0, 0.0, 0.0
         ).drag
         self.desired = np.array([f.desired_gap for f in config.funnels])
-        self.kp, self.kv = kp, kv
         self.bidirectional = config.architecture == "bd"
         self.plant = plant
+        self.dt = 1.0 / config.rate_hz
         self.flags = np.zeros(n, dtype=np.int64)
         self.output_limit = config.output_limit
+        self.inbox = _Inbox(config, plant, seed, v2v_delay) if self.cooperative else None
+        self._last_speeds = plant.v.copy()
+
+    cooperative = False  # uses V2V
 
     def step(self, t, front_gaps, rear_gaps, speeds) -> np.ndarray:
-        v = self.plant.v  # the neighbours' speeds (relative-speed sensors)
-        e = front_gaps - self.desired
+        v = self.plant.v  # the neighbours' speeds: range rate (radar) or V2V
+        measured = (v - self._last_speeds) / self.dt  # accelerometers, index 0 = leader
+        self._last_speeds[:] = v
+        if self.inbox is not None:
+            self.inbox.receive(round(t / self.dt), t, v)
+        accel = self.acceleration(front_gaps, v, measured)
+        force = np.clip(
+            self.mass * accel - self.drag(speeds), -self.output_limit, self.output_limit
+        )
+        self.flags[:] = np.where(np.abs(force) >= self.output_limit, SATURATED, 0)
+        return force
+
+    def acceleration(self, gaps: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """Desired accelerations of the followers from their gaps, the speeds and measured
+        accelerations of the whole string (each law uses only what its sensors give it)."""
+        raise NotImplementedError
+
+
+class LinearBaseline(LongitudinalLaw):
+    """The paper's linear PF/BD baseline; needs the neighbours' speeds (relative-speed sensors),
+    which PPC does not."""
+
+    def __init__(self, config: PlatoonConfig, plant: Plant, kp: float, kv: float, **kw) -> None:
+        super().__init__(config, plant, **kw)
+        self.kp, self.kv = kp, kv
+
+    def acceleration(self, gaps, v, a):
+        e = gaps - self.desired
         de = v[:-1] - v[1:]
         accel = self.kp * e + self.kv * de
         if self.bidirectional:
             accel[:-1] -= self.kp * e[1:] + self.kv * de[1:]
-        force = self.mass * accel - self.drag(speeds)
-        return np.clip(force, -self.output_limit, self.output_limit)
+        return accel
+
+
+class ACC(LongitudinalLaw):
+    """Constant time-headway ACC, radar only (Rajamani eq. 6.18, Plexe ``_acc``)."""
+
+    headway = 1.2
+
+    def __init__(self, config, plant, headway: float = headway, lam: float = 0.1, **kw) -> None:
+        super().__init__(config, plant, **kw)
+        self.headway, self.lam = headway, lam
+
+    def acceleration(self, gaps, v, a):
+        h = self.headway
+        return -(v[1:] - v[:-1] + self.lam * (self.desired + h * v[1:] - gaps)) / h
+
+
+class CACC(LongitudinalLaw):
+    """PATH CACC, constant spacing, predecessor + leader over V2V (Rajamani eq. 7.39)."""
+
+    def __init__(
+        self, config, plant, c1: float = 0.5, xi: float = 1.0, omega_n: float = 0.2, **kw
+    ) -> None:
+        super().__init__(config, plant, **kw)
+        root = xi + math.sqrt(xi * xi - 1.0)
+        self.alpha = (
+            1.0 - c1,
+            c1,
+            -(2.0 * xi - c1 * root) * omega_n,
+            -c1 * root * omega_n,
+            -omega_n * omega_n,
+        )
+
+    cooperative = True
+
+    def acceleration(self, gaps, v, a):
+        a1, a2, a3, a4, a5 = self.alpha
+        inbox, own = self.inbox, v[1:]
+        return (
+            a1 * inbox.predecessor_accel
+            + a2 * inbox.leader_accel
+            + a3 * (own - v[:-1])
+            + a4 * (own - inbox.leader_speed)
+            + a5 * (self.desired - gaps)
+        )
+
+
+class PloegCACC(LongitudinalLaw):
+    """Ploeg's time-headway CACC with the predecessor's desired acceleration over V2V."""
+
+    headway = 0.5
+
+    def __init__(
+        self, config, plant, headway: float = headway, kp: float = 0.2, kd: float = 0.7, **kw
+    ) -> None:
+        super().__init__(config, plant, **kw)
+        self.headway, self.kp, self.kd = headway, kp, kd
+        n = config.vehicles
+        self.u = np.zeros(n)
+        # what each vehicle sent, by tick: column 0 the leader's acceleration, then u_1..u_N
+        self.sent = np.zeros((self.inbox.channel.depth, n + 1))
+        self.senders = np.arange(n)
+        self.tick = 0
+
+    cooperative = True
+
+    def acceleration(self, gaps, v, a):
+        h, depth = self.headway, len(self.sent)
+        received = self.sent[self.inbox.predecessor_tick % depth, self.senders]
+        own = v[1:]
+        du = (
+            -self.u
+            + self.kp * (gaps - self.desired - h * own)
+            + self.kd * (v[:-1] - own - h * a[1:])
+            + received
+        ) / h
+        self.u += du * self.dt
+        self.sent[self.tick % depth] = np.concatenate([a[:1], self.u])
+        self.tick += 1
+        return self.u
+
+
+LAWS = {"acc": ACC, "cacc": CACC, "ploeg": PloegCACC}

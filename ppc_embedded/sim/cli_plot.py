@@ -1,7 +1,9 @@
-"""``ppc plot CONFIG RUN.csv``: the simulator's summary and figures for a recorded run.
+"""``ppc plot CONFIG RUN``: the simulator's summary and figures for a recorded run.
 
-RUN.csv is a ``ppc simulate`` run or a bus plant's ``--states`` recording (same layout,
-:mod:`ppc_embedded.sim.runfile`), so a HIL run is judged exactly like a simulation.
+RUN is a ``ppc simulate`` run (``run.npz``, ``run.parquet`` or ``run.csv``) or a bus plant's
+``--states`` CSV (same layout, :mod:`ppc_embedded.sim.runfile`), so a HIL run is judged exactly
+like a simulation. Its metrics come from the recorded samples (a simulation's own summary saw
+every tick).
 """
 
 from __future__ import annotations
@@ -18,7 +20,9 @@ from ppc_embedded.sim.runfile import read_run, result_from_run
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("config", help="the platoon YAML the run used")
-    parser.add_argument("run", type=Path, help="run CSV (ppc simulate, or a plant's --states)")
+    parser.add_argument(
+        "run", type=Path, help="run .npz/.parquet/.csv (ppc simulate, or a plant's --states)"
+    )
     parser.add_argument("--out", type=Path, help="output folder (default: beside the run)")
     parser.add_argument("--json", action="store_true")
 

@@ -14,8 +14,18 @@ import numpy as np
 from ppc_embedded.config import PlatoonConfig, load_config
 from ppc_embedded.controller import Status
 from ppc_embedded.sim.engine import SimulationResult, simulate
-from ppc_embedded.sim.runfile import column_names
+from ppc_embedded.sim.metrics import STRING_TOLERANCE
+from ppc_embedded.sim.runfile import pyarrow_modules, write_run_file
 from ppc_embedded.sim.scenario import simulation_spec
+
+FORMATS = {"npz": "run.npz", "parquet": "run.parquet", "csv": "run.csv"}
+
+
+def _positive(text: str) -> float:
+    value = float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,7 +38,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--integrator", choices=["sampled", "accurate"])
     parser.add_argument("--backend", choices=["auto", "batch", "vehicles"], default="auto")
     parser.add_argument("--out", type=Path, help="output folder (default out/<config name>)")
-    parser.add_argument("--format", choices=["csv", "npz"], default="csv", help="run data")
+    parser.add_argument(
+        "--format",
+        choices=sorted(FORMATS),
+        default="npz",
+        help="run data: compressed NPZ (default), Parquet (needs pyarrow) or CSV",
+    )
+    parser.add_argument(
+        "--record-hz",
+        type=_positive,
+        default=100.0,
+        help="recording rate of the run data and plots [Hz] (metrics use every tick)",
+    )
     parser.add_argument("--no-plots", action="store_true")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
 
@@ -64,11 +85,13 @@ def configure(args: argparse.Namespace) -> PlatoonConfig:
 
 def run(args: argparse.Namespace) -> int:
     config = configure(args)
+    if args.format == "parquet":
+        pyarrow_modules()  # fail before the simulation, not after it
     spec = simulation_spec(config)
     out = args.out or Path("out") / Path(config.source).stem
     started = time.perf_counter()
     bar = _progress if sys.stderr.isatty() and not args.json else None
-    result = simulate(config, spec, backend=args.backend, progress=bar)
+    result = simulate(config, spec, backend=args.backend, progress=bar, record_hz=args.record_hz)
     wall = time.perf_counter() - started
     if bar:
         print(file=sys.stderr)
@@ -114,6 +137,7 @@ def summarise(result: SimulationResult, wall: float) -> dict:
                 "max_gap": float(m.max_gap[i]),
                 "max_abs_output": float(m.max_abs_output[i]),
                 "max_output_at_s": float(m.max_output_time[i]),
+                "peak_error": _number(m.peak_error[i]),
                 "flags": str(Status(int(m.flags[i]))),
                 "desired_gap": f.desired_gap,
             }
@@ -143,8 +167,19 @@ def summarise(result: SimulationResult, wall: float) -> dict:
         "E_ts": m.e_ts,
         "E_ss": m.e_ss,
         "t_s": m.t_s,
+        "peak_error": [_number(x) for x in m.peak_error],
+        "peak_output": m.max_abs_output.tolist(),
+        "amplification_inf": _number(m.amplification_inf),
+        "amplification_l2": _number(m.amplification_l2),
+        "string_stable": m.string_stable,
+        "string_tolerance": STRING_TOLERANCE,
         "per_vehicle": vehicles,
     }
+
+
+def _number(x: float) -> float | None:
+    """JSON has no NaN/inf: None instead."""
+    return float(x) if math.isfinite(x) else None
 
 
 def format_summary(s: dict) -> str:
@@ -154,14 +189,17 @@ def format_summary(s: dict) -> str:
         f"{s['integrator']} at {s['rate_hz']:g} Hz, {s['duration_s']:g} s simulated in "
         f"{s['wall_s']:.1f} s ({s['backend']})",
         "",
-        " veh  funnel  closest-to-edge  first-violation  min gap   max gap   max|out|      at",
+        " veh  funnel  closest-to-edge  first-violation  min gap   max gap  peak|e|   max|out|"
+        "      at",
     ]
     for v in s["per_vehicle"]:
         first = "-" if v["first_violation_s"] is None else f"{v['first_violation_s']:.3f} s"
+        peak = "-" if v["peak_error"] is None else f"{v['peak_error']:.3g}"
         lines.append(
             f"{v['vehicle']:4d}  {'held' if v['funnel_held'] else 'LOST':6s}  "
             f"{100 * v['closest_to_funnel_edge']:14.1f}%  {first:>15s}  {v['min_gap']:7.3f}  "
-            f"{v['max_gap']:8.3f}  {v['max_abs_output']:9.4g} {unit:3s} {v['max_output_at_s']:6.2f}"
+            f"{v['max_gap']:8.3f}  {peak:>7s}  {v['max_abs_output']:9.4g} {unit:3s} "
+            f"{v['max_output_at_s']:6.2f}"
         )
     lines += [
         "",
@@ -175,45 +213,32 @@ def format_summary(s: dict) -> str:
         f"at t = {s['max_abs_output_at_s']:.3f} s",
         f"E_ts = {s['E_ts']:.4g}, E_ss = {s['E_ss']:.4g} (eqs. metric, metric2; t_s = "
         f"{s['t_s']:g} s)",
+        _string_line(s),
     ]
     if s.get("files"):
         lines.append("wrote: " + ", ".join(s["files"]))
     return "\n".join(lines)
 
 
-def write_run(result: SimulationResult, out: Path, fmt: str) -> Path:
-    """The recorded run as CSV (one row per sample) or NPZ (arrays)."""
-    out.mkdir(parents=True, exist_ok=True)
-    n = result.config.vehicles
-    if fmt == "npz":
-        path = out / "run.npz"
-        np.savez_compressed(
-            path,
-            t=result.t,
-            positions=result.positions,
-            speeds=result.speeds,
-            outputs=result.outputs,
-            flags=result.flags,
-        )
-        return path
-    path = out / "run.csv"
-    columns = [
-        result.t[:, None],
-        result.positions,
-        result.speeds,
-        result.gaps,
-        result.outputs,
-        result.flags,
-    ]
-    np.savetxt(
-        path,
-        np.hstack(columns),
-        delimiter=",",
-        header=",".join(column_names(n)),
-        comments="",
-        fmt="%.10g",
+def _string_line(s: dict) -> str:
+    """String stability after t_s (``sim.metrics``)."""
+    if s["amplification_inf"] is None:
+        return f"string stability: no samples after t_s = {s['t_s']:g} s"
+    worst = max(range(len(s["peak_error"])), key=lambda i: s["peak_error"][i] or 0.0)
+    verdict = "string stable" if s["string_stable"] else "STRING UNSTABLE"
+    return (
+        f"string: max_i ||e_i||_inf / ||e_1||_inf = {s['amplification_inf']:.3g} (L2: "
+        f"{s['amplification_l2']:.3g}), worst follower {worst + 1} ({s['peak_error'][worst]:.3g}"
+        f" m after t_s): {verdict} (tolerance {s['string_tolerance']:g})"
     )
-    return path
+
+
+def write_run(result: SimulationResult, out: Path, fmt: str) -> Path:
+    """The recorded run as NPZ (compressed arrays), Parquet or CSV (``sim.runfile``)."""
+    out.mkdir(parents=True, exist_ok=True)
+    return write_run_file(
+        out / FORMATS[fmt], result.t, result.positions, result.speeds, result.outputs, result.flags
+    )
 
 
 __all__ = ["add_arguments", "configure", "format_summary", "run", "summarise", "write_run"]

@@ -1,10 +1,15 @@
-"""``ppc compare``: E_ts and E_ss against N for PPC-PF, PPC-BD and linear PF/BD (Section V-B).
+"""``ppc compare``: PPC against baseline laws on the same plant and draws, against N.
 
-PPC uses the comparative-study settings of the paper: the Section V-A gains, ``rho_inf =
-0.5 sigma_min(S) / sqrt(N)`` and convergence ``exp(-2 t)`` for rho_p and rho_v. The linear
-baselines are :mod:`ppc_embedded.sim.baseline` with the gains tuned once at N = 10
-(``--tune-baseline`` repeats that search). Everything runs in the sampled-data mode at
-``--rate`` on the same vehicles (seeded), in parallel over the machine's cores.
+Rows: PPC-PF/BD with the comparative-study settings of the paper's Section V-B (the Section V-A
+gains, ``rho_inf = 0.5 sigma_min(S) / sqrt(N)``, convergence ``exp(-2 t)`` for rho_p and rho_v),
+PPC with given configs as they are (``--ppc CONFIG``, re-sized to N), the linear PF/BD laws
+(gains tuned once at N = 10, ``--tune-baseline`` repeats that search) and the Plexe laws (ACC,
+PATH CACC, Ploeg's CACC; :mod:`ppc_embedded.sim.baseline`). Everything runs in the sampled-data
+mode at ``--rate`` on the same vehicles (seeded), in parallel over the machine's cores.
+
+Per row: E_ts and E_ss (eqs. metric, metric2), the string amplification (``sim.metrics``), peak
+abs(u), min/max gap, collision (a gap <= Delta_col). Errors are measured against each law's own
+spacing policy (``Delta_i + h v_i`` for the time-headway laws ACC and Ploeg).
 """
 
 from __future__ import annotations
@@ -12,22 +17,42 @@ from __future__ import annotations
 import argparse
 import csv
 import itertools
+import math
 import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from ppc_embedded.config import PlatoonConfig, load_config
-from ppc_embedded.sim.baseline import LINEAR_GAINS, LinearBaseline
+from ppc_embedded.sim.baseline import LAWS, LINEAR_GAINS, LinearBaseline
 from ppc_embedded.sim.engine import simulate
+from ppc_embedded.sim.metrics import Tracker
 
-__all__ = ["add_arguments", "comparison_config", "run", "run_case", "sigma_min_s"]
+__all__ = ["Case", "add_arguments", "comparison_config", "run", "run_case", "sigma_min_s"]
 
-DEFAULT_N = (10, 25, 50, 75, 100, 150)
+DEFAULT_N = (10, 25, 50, 100, 150)
 PAPER_GAINS = {"pf": (0.1, 100.0), "bd": (10.0, 1000.0)}  # Section V-A
-METHODS = ("ppc", "linear")
+METHODS = ("ppc", "linear", *LAWS)
+PREDECESSOR_ONLY = tuple(LAWS)  # the Plexe laws are PF-type: no rear sensor
+
+
+class Case(NamedTuple):
+    """One run of the comparison (a tuple, so that it pickles for any pool)."""
+
+    source: str  # the scenario's config (vehicles, leader, plant)
+    method: str  # ppc | linear | acc | cacc | ploeg | ppc:CONFIG (a PPC config as it is)
+    architecture: str
+    n: int
+    rate: float
+    duration: float
+    t_s: float
+    seed: int
+    gains: tuple[float, float] | None = None  # linear / ppc (kp, kv) override
+    u_max: float | None = None  # limits.output override [N]
+    v2v_delay: float = 0.0  # s, at least one tick
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,6 +67,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=120.0, help="T [s]")
     parser.add_argument("--t-s", type=float, default=10.0, help="transient period t_s [s]")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--u-max", type=float, help="input bound abs(u) <= U for every law [N]")
+    parser.add_argument(
+        "--methods", nargs="+", choices=METHODS, default=list(METHODS), help="laws to compare"
+    )
+    parser.add_argument(
+        "--ppc",
+        nargs="+",
+        default=[],
+        metavar="CONFIG",
+        help="PPC configs compared as they are (gains, funnels), re-sized to each N",
+    )
+    parser.add_argument(
+        "--v2v-delay", type=float, default=0.0, help="V2V delay of CACC/Ploeg [s] (min 1 tick)"
+    )
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--out", type=Path, default=Path("out/compare"))
     parser.add_argument(
@@ -69,31 +108,78 @@ def comparison_config(
     return config.replace("simulation", duration=duration, seed=seed, initial={})
 
 
+def case_config(case: Case) -> PlatoonConfig:
+    """The config of one case: the comparison settings, or a given PPC config re-sized to N in
+    the scenario's world (its ``simulation`` section, seed and duration)."""
+    base = load_config(case.source)
+    scenario = comparison_config(
+        base, case.n, case.architecture, case.rate, case.duration, case.seed
+    )
+    if case.method.startswith("ppc:"):
+        given = load_config(case.method[4:]).replace(vehicles=case.n, rate_hz=case.rate)
+        world = {**dict(base.raw.get("simulation") or {}), "duration": case.duration}
+        scenario = given.replace("simulation", **{**world, "seed": case.seed, "initial": {}})
+    if case.u_max is not None:
+        scenario = scenario.replace("limits", output=case.u_max)
+    return scenario
+
+
 def run_case(case: tuple) -> dict:
     """One (method, architecture, N) run; module-level so that it pickles for the pool."""
-    source, method, architecture, n, rate, duration, t_s, seed, gains = case
-    config = comparison_config(load_config(source), n, architecture, rate, duration, seed)
+    case = Case(*case)
+    config = case_config(case)
+    method = case.method
     factory = None
-    kp, kv = gains or (LINEAR_GAINS if method == "linear" else PAPER_GAINS)[architecture]
+    kp, kv = config.kp[0], config.kv[0]
+    if case.gains is not None and not method.startswith("ppc:"):
+        kp, kv = case.gains
+        if method == "ppc":
+            config = config.replace("gains", kp=kp, kv=kv)
     if method == "linear":
+        kp, kv = case.gains or LINEAR_GAINS[case.architecture]
 
         def factory(cfg, plant):
-            return LinearBaseline(cfg, plant, kp, kv, seed=seed)
+            return LinearBaseline(cfg, plant, kp, kv, seed=case.seed)
+
+    elif method in LAWS:
+        kp = kv = math.nan
+
+        def factory(cfg, plant):
+            return LAWS[method](cfg, plant, seed=case.seed, v2v_delay=case.v2v_delay)
 
     started = time.perf_counter()
-    result = simulate(config, t_s=t_s, controllers=factory, record_hz=10.0)
+    laws: list = []
+    if factory is not None:
+        law_factory = factory
+
+        def factory(cfg, plant):
+            laws.append(law_factory(cfg, plant))
+            return laws[0]
+
+    # a time-headway law's errors are measured against its own policy: every tick recorded
+    record_hz = config.rate_hz if method in LAWS and LAWS[method].headway else 10.0
+    result = simulate(config, t_s=case.t_s, controllers=factory, record_hz=record_hz)
     m = result.metrics
+    if laws and laws[0].headway:
+        m = _metrics_with_headway(result, laws[0].headway, case.t_s)
     return {
         "method": method,
-        "architecture": architecture,
-        "N": n,
+        "architecture": case.architecture if method not in LAWS else "pf",
+        "N": case.n,
         "E_ts": m.e_ts,
         "E_ss": m.e_ss,
+        "amplification_inf": m.amplification_inf,
+        "amplification_l2": m.amplification_l2,
+        "string_stable": m.string_stable,
         "funnels_held": bool(m.funnel_held.all()),
+        "collision": bool(m.min_gap.min() <= config.collision_gap),
         "gaps_within_limits": bool(
             m.min_gap.min() > config.collision_gap and m.max_gap.max() < config.connectivity_gap
         ),
+        "min_gap": float(m.min_gap.min()),
+        "max_gap": float(m.max_gap.max()),
         "max_abs_u": float(m.max_abs_output.max()),
+        "saturated_fraction": float(m.saturated_fraction.mean()),
         "rho_inf": config.funnels[0].rho_inf,
         "kp": kp,
         "kv": kv,
@@ -101,19 +187,36 @@ def run_case(case: tuple) -> dict:
     }
 
 
+def _metrics_with_headway(result, headway: float, t_s: float):
+    """The run's metrics with errors against ``Delta_i + headway v_i`` (every tick recorded)."""
+    tracker = Tracker(result.config, t_s, result.spec.duration, headway=headway)
+    dt = 1.0 / result.config.rate_hz
+    tracker.update(result.t, dt, result.positions, result.speeds, result.outputs, result.flags)
+    return tracker.metrics()
+
+
+def cases_of(args: argparse.Namespace) -> list[Case]:
+    """The runs of ``ppc compare``: each method on each architecture it has, for each N."""
+    methods = [(m, a) for m in args.methods for a in (("pf",) if m in LAWS else ("pf", "bd"))]
+    methods += [(f"ppc:{path}", load_config(path).architecture) for path in args.ppc]
+    common = (args.rate, args.duration, args.t_s, args.seed, None, args.u_max, args.v2v_delay)
+    return [
+        Case(args.config, method, arch, n, *common)
+        for (method, arch), n in itertools.product(methods, args.vehicles)
+    ]
+
+
 def run(args: argparse.Namespace) -> int:
     if args.tune_baseline:
         return tune_baseline(args)
-    cases = [
-        (args.config, method, arch, n, args.rate, args.duration, args.t_s, args.seed, None)
-        for method, arch, n in itertools.product(METHODS, ("pf", "bd"), args.vehicles)
-    ]
-    rows = _run_all(cases, args.jobs)
+    started = time.perf_counter()
+    rows = _run_all(cases_of(args), args.jobs)
     args.out.mkdir(parents=True, exist_ok=True)
     _write_csv(rows, args.out / "compare.csv")
     print(format_table(rows, args))
     plot(rows, args.out / "compare.png")
     print(f"wrote {args.out / 'compare.csv'}, {args.out / 'compare.png'}")
+    print(f"{len(rows)} runs in {time.perf_counter() - started:.0f} s wall")
     return 0
 
 
@@ -122,7 +225,7 @@ def _run_all(cases: list[tuple], jobs: int) -> list[dict]:
     with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
         for row in pool.map(run_case, cases):
             print(
-                f"  {row['method']:6s} {row['architecture']} N={row['N']:<4d} "
+                f"  {_label(row):22s} N={row['N']:<4d} "
                 f"E_ts={row['E_ts']:.4g} E_ss={row['E_ss']:.4g} "
                 f"{_verdict(row)} "
                 f"({row['wall_s']:.0f} s)",
@@ -132,27 +235,37 @@ def _run_all(cases: list[tuple], jobs: int) -> list[dict]:
     return rows
 
 
+def _label(row: dict) -> str:
+    method = row["method"]
+    if method.startswith("ppc:"):
+        return f"ppc-{row['architecture']} {Path(method[4:]).stem}"
+    return f"{method}-{row['architecture']}"
+
+
 def _verdict(row: dict) -> str:
-    if row["method"] == "ppc":
+    if row["collision"]:
+        return "COLLISION"
+    if row["method"].startswith("ppc"):
         return "funnels held" if row["funnels_held"] else "funnel LOST"
     return "gaps within limits" if row["gaps_within_limits"] else "gap limits violated"
 
 
 def format_table(rows: list[dict], args: argparse.Namespace) -> str:
+    """One line per law and N, in the order the laws were given."""
     lines = [
-        f"E_ts (0..{args.t_s:g} s) and E_ss ({args.t_s:g}..{args.duration:g} s), eqs. metric, "
-        f"metric2; sampled at {args.rate:g} Hz; '*' = PPC funnel lost",
-        f"{'N':>5s} " + " ".join(f"{m + '-' + a:>22s}" for m in METHODS for a in ("pf", "bd")),
+        f"sampled at {args.rate:g} Hz, T = {args.duration:g} s, t_s = {args.t_s:g} s"
+        + (f", abs(u) <= {args.u_max:g} N" if args.u_max is not None else "")
+        + "; E_ts, E_ss: eqs. metric, metric2; amp: max_i ||e_i|| / ||e_1|| after t_s",
+        f"{'law':30s} {'N':>4s} {'E_ts':>9s} {'E_ss':>9s} {'amp_inf':>8s} {'amp_l2':>8s} "
+        f"{'peak|u| kN':>10s} {'min gap':>8s} {'max gap':>8s}  verdict",
     ]
-    table = {(r["method"], r["architecture"], r["N"]): r for r in rows}
-    for n in sorted({r["N"] for r in rows}):
-        cells = []
-        for m in METHODS:
-            for a in ("pf", "bd"):
-                r = table[(m, a, n)]
-                mark = "*" if m == "ppc" and not r["funnels_held"] else " "
-                cells.append(f"{r['E_ts']:10.3g} /{r['E_ss']:9.3g}{mark}")
-        lines.append(f"{n:5d} " + " ".join(cells))
+    for r in sorted(rows, key=lambda r: (_label(r), r["N"])):
+        lines.append(
+            f"{_label(r):30s} {r['N']:4d} {r['E_ts']:9.3g} {r['E_ss']:9.3g} "
+            f"{r['amplification_inf']:8.3g} {r['amplification_l2']:8.3g} "
+            f"{r['max_abs_u'] / 1e3:10.3g} {r['min_gap']:8.3g} {r['max_gap']:8.3g}  "
+            f"{_verdict(r)}"
+        )
     return "\n".join(lines)
 
 
@@ -164,41 +277,39 @@ def _write_csv(rows: list[dict], path: Path) -> None:
 
 
 def plot(rows: list[dict], path: Path) -> None:
-    """Four panels like the paper's comparison figure: E_ts and E_ss, PF and BD, against N."""
+    """E_ts, E_ss, string amplification and peak abs(u) against N, one line per law; red
+    crosses mark runs with a collision or a lost PPC funnel."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7), constrained_layout=True)
-    for col, arch in enumerate(("pf", "bd")):
-        for row_index, metric in enumerate(("E_ts", "E_ss")):
-            ax = axes[row_index][col]
-            for method, style in (("ppc", "o-"), ("linear", "s--")):
-                data = sorted(
-                    (r for r in rows if r["method"] == method and r["architecture"] == arch),
-                    key=lambda r: r["N"],
-                )
-                n = [r["N"] for r in data]
-                ax.semilogy(n, [r[metric] for r in data], style, label=f"{method} {arch.upper()}")
-                lost = [r for r in data if method == "ppc" and not r["funnels_held"]]
-                if lost:
-                    ax.semilogy(
-                        [r["N"] for r in lost],
-                        [r[metric] for r in lost],
-                        "rx",
-                        ms=10,
-                        label="PPC funnel lost",
-                    )
-            ax.set(
-                xlabel="N",
-                ylabel=metric,
-                title=f"({'abcd'[2 * row_index + col]}) {metric}, {arch.upper()}",
-            )
-            ax.grid(alpha=0.3, which="both")
-            ax.legend(fontsize=8)
+    panels = (
+        ("E_ts", "E_ts", True),
+        ("E_ss", "E_ss", True),
+        ("amplification_inf", r"$\max_i \|e_i\|_\infty / \|e_1\|_\infty$", True),
+        ("max_abs_u", "peak |u| [N]", False),
+    )
+    fig, axes = plt.subplots(2, 2, figsize=(11, 8), constrained_layout=True)
+    labels = list(dict.fromkeys(_label(r) for r in rows))
+    for ax, (key, name, log) in zip(axes.flat, panels, strict=True):
+        for label in labels:
+            data = sorted((r for r in rows if _label(r) == label), key=lambda r: r["N"])
+            n = [r["N"] for r in data]
+            ax.plot(n, [r[key] for r in data], "o-", ms=4, label=label)
+            bad = [r for r in data if r["collision"] or not _held(r)]
+            ax.plot([r["N"] for r in bad], [r[key] for r in bad], "rx", ms=9)
+        if log:
+            ax.set_yscale("log")
+        ax.set(xlabel="N", ylabel=name, title=name)
+        ax.grid(alpha=0.3, which="both")
+    axes[0][0].legend(fontsize=7)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def _held(row: dict) -> bool:
+    return row["funnels_held"] if row["method"].startswith("ppc") else True
 
 
 def tune_baseline(args: argparse.Namespace) -> int:
@@ -208,7 +319,7 @@ def tune_baseline(args: argparse.Namespace) -> int:
     grid_kv = (2.0, 4.0, 8.0, 16.0, 32.0, 64.0)
     for arch in ("pf", "bd"):
         cases = [
-            (
+            Case(
                 args.config,
                 "linear",
                 arch,
@@ -218,12 +329,12 @@ def tune_baseline(args: argparse.Namespace) -> int:
                 args.t_s,
                 args.seed,
                 (kp, kv),
+                args.u_max,
             )
             for kp in grid_kp
             for kv in grid_kv
         ]
-        with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-            rows = list(pool.map(run_case, cases))
+        rows = _run_all(cases, args.jobs)
         ok = [r for r in rows if r["gaps_within_limits"] and r["max_abs_u"] <= 30e3] or rows
         best = min(ok, key=lambda r: r["E_ts"] + r["E_ss"])
         print(

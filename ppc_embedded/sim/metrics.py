@@ -1,5 +1,20 @@
-"""Run metrics, computed on every tick in chunks: what a run guarantees per vehicle, and the
-paper's E_ts, E_ss (eqs. metric, metric2)."""
+"""Run metrics, computed on every tick in chunks: what a run guarantees per vehicle, the
+paper's E_ts, E_ss (eqs. metric, metric2) and string stability.
+
+String stability (Swaroop and Hedrick 1996; Ploeg et al. 2014, "Lp string stability"): a
+disturbance must not grow as it travels down the string. Measured here, after the transient
+(t >= t_s), on the spacing errors ``e_i = p_{i-1} - p_i - Delta_i(t)``:
+
+* ``peak_error[i] = ||e_i||_inf`` and ``amplification_inf = max_i ||e_i||_inf / ||e_1||_inf``,
+* ``amplification_l2``: the same with ``||e_i||_2 = sqrt(integral e_i^2 dt)``,
+* ``string_stable``: ``amplification_inf <= 1 + STRING_TOLERANCE``.
+
+The ratio is >= 1 by construction (i = 1 is in the max). The tolerance absorbs the spread that
+heterogeneous vehicles with their own disturbances give a string that does not amplify;
+a string-unstable platoon grows its errors geometrically and leaves it far behind.
+``Delta_i(t) = Delta_i + headway v_i(t)`` for a constant time-headway policy (``headway = 0``:
+the paper's constant spacing).
+"""
 
 from __future__ import annotations
 
@@ -12,7 +27,9 @@ from ppc_embedded.config import PlatoonConfig
 from ppc_embedded.controller import Status
 from ppc_embedded.law import funnel_margin, performance
 
-__all__ = ["Metrics", "Tracker"]
+__all__ = ["STRING_TOLERANCE", "Metrics", "Tracker", "string_amplification"]
+
+STRING_TOLERANCE = 0.1
 
 FUNNEL = int(Status.FUNNEL_VIOLATION)
 SATURATED = int(Status.SATURATED)
@@ -34,6 +51,15 @@ class Metrics:
     e_ts: float  # eq. (metric)
     e_ss: float  # eq. (metric2)
     t_s: float
+    peak_error: np.ndarray  # ||e_i||_inf over t >= t_s (NaN: no tick after t_s)
+    amplification_inf: float  # max_i ||e_i||_inf / ||e_1||_inf (>= 1; NaN: no tick after t_s)
+    amplification_l2: float  # max_i ||e_i||_2 / ||e_1||_2
+    string_stable: bool  # amplification_inf <= 1 + STRING_TOLERANCE
+
+    @property
+    def peak_output(self) -> np.ndarray:
+        """Peak abs(u_i) per follower (api name; the same array as ``max_abs_output``)."""
+        return self.max_abs_output
 
     def as_dict(self) -> dict:
         return {
@@ -44,7 +70,9 @@ class Metrics:
 class Tracker:
     """Extremes and integrals over every tick, fed in chunks of ticks (vectorised per chunk)."""
 
-    def __init__(self, config: PlatoonConfig, t_s: float, t_end: float = math.inf) -> None:
+    def __init__(
+        self, config: PlatoonConfig, t_s: float, t_end: float = math.inf, headway: float = 0.0
+    ) -> None:
         f = config.funnels
         n = config.vehicles
         self.desired = np.array([x.desired_gap for x in f])
@@ -67,6 +95,10 @@ class Tracker:
         self.e_ts = 0.0
         self.e_ss = 0.0
         self.n = n
+        self.headway = headway
+        self.peak_error = np.zeros(n)
+        self.square_error = np.zeros(n)  # integral of e_i^2 over t >= t_s
+        self.settled_ticks = 0
 
     def update(self, t, dt: float, p, v, output, flags) -> None:
         """Fold in ticks at times ``t`` (K,) with states p, v (K, N+1), output, flags (K, N)."""
@@ -92,14 +124,33 @@ class Tracker:
         self.flags |= np.bitwise_or.reduce(flags, axis=0)
         self.saturated_ticks += ((flags & SATURATED) != 0).sum(axis=0)
         self.ticks += len(t)
-        e = p[:, :1] - p[:, 1:] - self.offsets  # e_{p0,i}
+        transient = t < self.t_s
+        if self.headway:
+            desired = self.desired + self.headway * v[:, 1:]
+            e = gaps - desired
+            offsets = np.cumsum(desired, axis=1)
+        else:
+            e = gaps - self.desired
+            offsets = self.offsets
+        settled = e[~transient]
+        if len(settled):
+            np.maximum(self.peak_error, np.abs(settled).max(axis=0), out=self.peak_error)
+            self.square_error += (settled * settled).sum(axis=0) * dt
+            self.settled_ticks += len(settled)
+        e = p[:, :1] - p[:, 1:] - offsets  # e_{p0,i}
         de = v[:, :1] - v[:, 1:]
         energy = ((e * e).sum(axis=1) + (de * de).sum(axis=1)) * (dt / self.n)
-        transient = t < self.t_s
         self.e_ts += float(energy[transient].sum())
         self.e_ss += float(energy[~transient & (t < self.t_end - 1e-9)].sum())
 
     def metrics(self) -> Metrics:
+        if self.settled_ticks:
+            peak = self.peak_error.copy()
+            amplification_inf = string_amplification(peak)
+            amplification_l2 = string_amplification(np.sqrt(self.square_error))
+        else:
+            peak = np.full(self.n, np.nan)
+            amplification_inf = amplification_l2 = math.nan
         return Metrics(
             funnel_held=np.isnan(self.first_violation),
             position_margin=self.margin,
@@ -113,4 +164,17 @@ class Tracker:
             e_ts=self.e_ts,
             e_ss=self.e_ss,
             t_s=self.t_s,
+            peak_error=peak,
+            amplification_inf=amplification_inf,
+            amplification_l2=amplification_l2,
+            string_stable=bool(amplification_inf <= 1.0 + STRING_TOLERANCE),
         )
+
+
+def string_amplification(norms: np.ndarray) -> float:
+    """``max_i norms[i] / norms[0]``: 1 if no follower's error exceeds follower 1's; inf when
+    follower 1 has no error and another has."""
+    first, worst = float(norms[0]), float(np.max(norms))
+    if first > 0.0:
+        return worst / first
+    return 1.0 if worst == 0.0 else math.inf

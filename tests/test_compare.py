@@ -1,0 +1,173 @@
+"""ppc compare and the baseline laws (sim.baseline): linear PF/BD, Plexe's ACC, CACC, Ploeg."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ppc_embedded import load_config
+from ppc_embedded.cli import main
+from ppc_embedded.controller import Status
+from ppc_embedded.sim.baseline import (
+    ACC,
+    CACC,
+    LAWS,
+    LinearBaseline,
+    LongitudinalLaw,
+    PloegCACC,
+)
+from ppc_embedded.sim.compare import (
+    Case,
+    _metrics_with_headway,
+    comparison_config,
+    run_case,
+    sigma_min_s,
+)
+from ppc_embedded.sim.engine import simulate
+from ppc_embedded.sim.models import build_plant
+from tests.conftest import CONFIG
+
+PF_100HZ = str(CONFIG / "paper_pf_100hz.yaml")
+
+
+@pytest.fixture
+def small():
+    config = load_config(PF_100HZ).replace(vehicles=3)
+    return config.replace("simulation", initial={}, duration=12.0)
+
+
+def _state(law, gaps, speeds):
+    """Put the plant in a state: leader at 0, the given gaps and speeds (N+1)."""
+    law.plant.p[:] = np.concatenate([[0.0], -np.cumsum(gaps)])
+    law.plant.v[:] = speeds
+
+
+def test_sigma_min_of_s():
+    for n in (1, 2, 10, 150):
+        assert sigma_min_s(n) == pytest.approx(2 * math.sin(math.pi / (2 * (2 * n + 1))))
+
+
+def test_comparison_settings(paper_pf):
+    config = comparison_config(paper_pf, 25, "bd", 1000.0, 30.0, 3)
+    assert config.vehicles == 25 and config.architecture == "bd"
+    assert config.funnels[0].rho_inf == pytest.approx(0.5 * sigma_min_s(25) / 5.0)
+    assert config.funnels[0].decay == 2.0 and config.velocity_funnel.decay == 2.0
+    assert (config.kp[0], config.kv[0]) == (10.0, 1000.0)
+
+
+def test_every_law_is_a_feedback_linearised_longitudinal_law(small):
+    plant, _ = build_plant(small)
+    laws = [LinearBaseline(small, plant, 4.0, 8.0)] + [cls(small, plant) for cls in LAWS.values()]
+    assert all(isinstance(law, LongitudinalLaw) for law in laws)
+
+    class Constant(LongitudinalLaw):
+        def acceleration(self, gaps, v, a):
+            return np.full(len(gaps), 0.5)
+
+    law = Constant(small, plant, model_error=0.0)
+    speeds = np.array([10.0, 9.0, 11.0, 10.0])
+    _state(law, np.full(3, 4.0), speeds)
+    force = law.step(0.0, np.full(3, 4.0), None, speeds[1:])
+    # the exact model: drag compensated, m a commanded (the disturbance is not known)
+    np.testing.assert_allclose(force + plant.followers.drag(speeds[1:]), plant.followers.mass * 0.5)
+    wrong = Constant(small, plant, model_error=0.15, seed=4)
+    assert not np.allclose(wrong.step(0.01, np.full(3, 4.0), None, speeds[1:]), force)
+
+
+def test_saturation_is_clipped_and_flagged(small):
+    config = small.replace("limits", output=100.0)
+    plant, _ = build_plant(config)
+    law = LinearBaseline(config, plant, 64.0, 64.0)
+    force = law.step(0.0, np.array([5.0, 4.0, 4.0]), None, plant.v[1:])
+    assert force[0] == 100.0 and law.flags[0] == int(Status.SATURATED) and law.flags[1] == 0
+
+
+def test_acc_is_rajamanis_time_headway_law(small):
+    plant, _ = build_plant(small)
+    law = ACC(small, plant, headway=1.2, lam=0.1)
+    gaps, v = np.array([20.0, 15.0, 30.0]), np.array([20.0, 18.0, 21.0, 19.0])
+    expected = -(v[1:] - v[:-1] + 0.1 * (4.0 + 1.2 * v[1:] - gaps)) / 1.2
+    np.testing.assert_allclose(law.acceleration(gaps, v, np.zeros(4)), expected)
+
+
+def test_cacc_has_plexes_coefficients_and_uses_v2v(small):
+    plant, _ = build_plant(small)
+    law = CACC(small, plant)
+    np.testing.assert_allclose(law.alpha, (0.5, 0.5, -0.3, -0.1, -0.04))
+    law.inbox.leader_speed[:] = 20.0
+    law.inbox.leader_accel[:] = 1.0
+    law.inbox.predecessor_accel[:] = [1.0, 2.0, 3.0]
+    gaps, v = np.array([5.0, 4.0, 3.0]), np.array([20.0, 19.0, 21.0, 20.0])
+    expected = (
+        0.5 * np.array([1.0, 2.0, 3.0])
+        + 0.5 * 1.0
+        - 0.3 * (v[1:] - v[:-1])
+        - 0.1 * (v[1:] - 20.0)
+        - 0.04 * (4.0 - gaps)
+    )
+    np.testing.assert_allclose(law.acceleration(gaps, v, np.zeros(4)), expected)
+
+
+@pytest.mark.parametrize(("delay", "ticks"), [(None, 1), (0.0, 1), (0.05, 5)])
+def test_v2v_arrives_late_by_the_delay(small, delay, ticks):
+    plant, _ = build_plant(small)
+    law = CACC(small, plant, v2v_delay=delay)
+    for k in range(12):
+        plant.v[0] = float(k)  # the leader's speed tells the tick it was sent
+        law.step(k / small.rate_hz, plant.gaps, None, plant.v[1:])
+    np.testing.assert_array_equal(law.inbox.leader_speed, 11.0 - ticks)
+    assert law.inbox.leader_accel[0] == pytest.approx(small.rate_hz)  # +1 m/s per tick
+    with pytest.raises(ValueError, match="v2v_delay"):
+        CACC(small, plant, v2v_delay=-1.0)
+
+
+def test_ploeg_integrates_with_the_predecessors_desired_acceleration(small):
+    plant, _ = build_plant(small)
+    law = PloegCACC(small, plant, headway=0.5, kp=0.2, kd=0.7)
+    gaps, v = np.array([6.0, 5.0, 7.0]), np.array([2.0, 1.0, 3.0, 2.0])
+    _state(law, gaps, v)
+    law._last_speeds[:] = v  # no measured acceleration
+    dt = 1.0 / small.rate_hz
+    law.step(0.0, gaps, None, v[1:])
+    first = law.u.copy()  # the desired accelerations (step returns the forces)
+    received = np.zeros(3)  # nothing sent before tick 0
+    drive = 0.2 * (gaps - 4.0 - 0.5 * v[1:]) + 0.7 * (v[:-1] - v[1:])
+    np.testing.assert_allclose(first, dt / 0.5 * (drive + received))
+    law.step(dt, gaps, None, v[1:])
+    second = law.u
+    received = np.array([0.0, first[0], first[1]])  # leader's acceleration, then u_{i-1}
+    np.testing.assert_allclose(second, first + dt / 0.5 * (-first + drive + received))
+
+
+def test_time_headway_laws_are_judged_against_their_policy(small):
+    config = small.replace("limits", output=30000.0)
+    result = simulate(config, controllers=lambda c, p: ACC(c, p, seed=1), record_hz=config.rate_hz)
+    policy = _metrics_with_headway(result, ACC.headway, 10.0)
+    assert policy.peak_error.max() < 0.2 * result.metrics.peak_error.min()
+    assert policy.e_ss < 0.1 * result.metrics.e_ss
+
+
+def test_compare_runs_every_law_and_given_ppc_configs(tmp_path, capsys):
+    args = ["compare", PF_100HZ, "--vehicles", "3", "--rate", "100", "--duration", "12"]
+    args += ["--u-max", "20000", "--jobs", "1", "--out", str(tmp_path), "--ppc", PF_100HZ]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    for label in ("ppc-pf", "linear-bd", "acc-pf", "cacc-pf", "ploeg-pf", "paper_pf_100hz"):
+        assert label in out, label
+    rows = np.genfromtxt(
+        tmp_path / "compare.csv", delimiter=",", names=True, dtype=None, encoding="utf-8"
+    )
+    assert len(rows) == 8  # ppc and linear on PF and BD, three Plexe laws, one given config
+    assert (rows["max_abs_u"] <= 20000.0).all() and (rows["amplification_inf"] >= 1.0).all()
+    assert {"collision", "string_stable", "amplification_l2"} <= set(rows.dtype.names)
+    given = rows[rows["method"] == f"ppc:{PF_100HZ}"][0]
+    assert given["kp"] == pytest.approx(load_config(PF_100HZ).kp[0])  # its own gains
+    assert (tmp_path / "compare.png").stat().st_size > 10_000
+
+
+def test_linear_baseline_case_differs_from_ppc():
+    source = str(CONFIG / "paper_pf.yaml")
+    ppc = run_case((source, "ppc", "pf", 3, 500.0, 6.0, 3.0, 1, None))
+    linear = run_case(Case(source, "linear", "pf", 3, 500.0, 6.0, 3.0, 1, (4.0, 8.0)))
+    assert ppc["E_ts"] != linear["E_ts"] and (linear["kp"], linear["kv"]) == (4.0, 8.0)
+    assert (ppc["kp"], ppc["kv"]) == (0.1, 100.0)
