@@ -204,8 +204,10 @@ def _result_name(result: int | None) -> str:
 
 
 def required_input_rates(config: PlatoonConfig) -> dict[str, float]:
-    """The input rates [Hz] a config was certified with (``ppc check`` simulates them):
-    gaps at ``simulation.sensor.rate_hz`` (if set, else every tick), speed every tick."""
+    """The rates [Hz] at which the inputs a config uses were certified (``ppc check`` simulates
+    them): the gaps at ``simulation.sensor.rate_hz`` (if set, else every tick; the rear one
+    under BD only), the own speed every tick when a ``cooperative:`` design uses it (the
+    kinematic law itself does not)."""
     rate = config.rate_hz
     simulation = config.raw.get("simulation") or {}
     sensor = simulation.get("sensor") or {} if isinstance(simulation, dict) else {}
@@ -221,7 +223,12 @@ def required_input_rates(config: PlatoonConfig) -> dict[str, float]:
                 f"got {gap_rate!r}"
             )
         rate = min(rate, float(gap_rate))
-    return {"front": rate, "rear": rate, "speed": config.rate_hz}
+    needed = {"front": rate}
+    if config.architecture == "bd":
+        needed["rear"] = rate
+    if config.cooperation is not None:
+        needed["speed"] = config.rate_hz
+    return needed
 
 
 class MavlinkNode(Background):
@@ -250,7 +257,7 @@ class MavlinkNode(Background):
         stale = 3.0 / config.rate_hz  # a sample stays fresh for 3 control periods
         self.inputs = Freshness({"front": stale, "rear": stale, "speed": stale, "yaw": stale})
         self.input_rates_needed = required_input_rates(config)
-        self._arrivals = {name: deque(maxlen=RATE_WINDOW) for name in self.input_rates_needed}
+        self._arrivals = {name: deque(maxlen=RATE_WINDOW) for name in ("front", "rear", "speed")}
         self.position: float | None = None  # along the heading [m]
         self.link = Link(
             options.url,
@@ -622,11 +629,12 @@ class MavlinkNode(Background):
 
     def _slow_inputs(self) -> list[str]:
         """Inputs arriving slower than the config needs (measured over their last messages)."""
-        names = ("front", "speed", "rear") if self.bidirectional else ("front", "speed")
         label = {"front": "front range", "rear": "rear range", "speed": "LOCAL_POSITION_NED"}
         problems = []
-        for name in names:
-            needed, rate = self.input_rates_needed[name], self.input_rate(name)
+        for name, needed in self.input_rates_needed.items():
+            if name == "rear" and not self.bidirectional:
+                continue  # the last follower has no one behind
+            rate = self.input_rate(name)
             if rate < INPUT_RATE_TOLERANCE * needed:
                 problems.append(f"{label[name]} at {rate:.1f} Hz < {needed:g} Hz")
         return problems
