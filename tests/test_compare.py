@@ -171,3 +171,14 @@ def test_linear_baseline_case_differs_from_ppc():
     linear = run_case(Case(source, "linear", "pf", 3, 500.0, 6.0, 3.0, 1, (4.0, 8.0)))
     assert ppc["E_ts"] != linear["E_ts"] and (linear["kp"], linear["kv"]) == (4.0, 8.0)
     assert (ppc["kp"], ppc["kv"]) == (0.1, 100.0)
+
+
+def test_plexe_cacc_needs_an_accurate_acceleration_loop():
+    """Plexe's soft CACC gains (omega_n = 0.2 rad/s) hold the Section V-A string with an exact
+    vehicle model and collide with the 15 % model error the baselines use by default."""
+    rows = {
+        error: run_case(Case(PF_100HZ, "cacc", "pf", 10, 100.0, 60.0, 10.0, 1, model_error=error))
+        for error in (0.0, 0.15)
+    }
+    assert not rows[0.0]["collision"] and rows[0.0]["min_gap"] > 3.0
+    assert rows[0.15]["collision"]

@@ -52,7 +52,8 @@ class Case(NamedTuple):
     seed: int
     gains: tuple[float, float] | None = None  # linear / ppc (kp, kv) override
     u_max: float | None = None  # limits.output override [N]
-    v2v_delay: float = 0.0  # s, at least one tick
+    v2v_delay: float | None = None  # s (at least one tick); None: the config's simulation.v2v
+    model_error: float = 0.15  # the baselines' feedback-linearisation model error
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -79,7 +80,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="PPC configs compared as they are (gains, funnels), re-sized to each N",
     )
     parser.add_argument(
-        "--v2v-delay", type=float, default=0.0, help="V2V delay of CACC/Ploeg [s] (min 1 tick)"
+        "--v2v-delay",
+        type=float,
+        help="V2V delay of CACC/Ploeg [s] (min 1 tick; default: the config's simulation.v2v)",
+    )
+    parser.add_argument(
+        "--model-error",
+        type=float,
+        default=0.15,
+        help="relative error of the baselines' mass and drag model (feedback linearisation)",
     )
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--out", type=Path, default=Path("out/compare"))
@@ -139,13 +148,15 @@ def run_case(case: tuple) -> dict:
         kp, kv = case.gains or LINEAR_GAINS[case.architecture]
 
         def factory(cfg, plant):
-            return LinearBaseline(cfg, plant, kp, kv, seed=case.seed)
+            return LinearBaseline(cfg, plant, kp, kv, seed=case.seed, model_error=case.model_error)
 
     elif method in LAWS:
         kp = kv = math.nan
 
         def factory(cfg, plant):
-            return LAWS[method](cfg, plant, seed=case.seed, v2v_delay=case.v2v_delay)
+            return LAWS[method](
+                cfg, plant, seed=case.seed, v2v_delay=case.v2v_delay, model_error=case.model_error
+            )
 
     started = time.perf_counter()
     laws: list = []
@@ -200,6 +211,7 @@ def cases_of(args: argparse.Namespace) -> list[Case]:
     methods = [(m, a) for m in args.methods for a in (("pf",) if m in LAWS else ("pf", "bd"))]
     methods += [(f"ppc:{path}", load_config(path).architecture) for path in args.ppc]
     common = (args.rate, args.duration, args.t_s, args.seed, None, args.u_max, args.v2v_delay)
+    common += (args.model_error,)
     return [
         Case(args.config, method, arch, n, *common)
         for (method, arch), n in itertools.product(methods, args.vehicles)
@@ -255,6 +267,7 @@ def format_table(rows: list[dict], args: argparse.Namespace) -> str:
     lines = [
         f"sampled at {args.rate:g} Hz, T = {args.duration:g} s, t_s = {args.t_s:g} s"
         + (f", abs(u) <= {args.u_max:g} N" if args.u_max is not None else "")
+        + f", baselines' model error {100 * args.model_error:g}%"
         + "; E_ts, E_ss: eqs. metric, metric2; amp: max_i ||e_i|| / ||e_1|| after t_s",
         f"{'law':30s} {'N':>4s} {'E_ts':>9s} {'E_ss':>9s} {'amp_inf':>8s} {'amp_l2':>8s} "
         f"{'peak|u| kN':>10s} {'min gap':>8s} {'max gap':>8s}  verdict",
