@@ -131,7 +131,10 @@ def _legend(plt, ax, n: int) -> None:
     if n <= LEGEND_MAX:
         ax.legend(loc="upper right", fontsize=7, ncol=min(6, max(1, (n + 3) // 4)))
         return
-    colours = plt.cm.ScalarMappable(cmap="viridis", norm=plt.Normalize(1, n / 0.9))
+    from matplotlib.colors import ListedColormap
+
+    cmap = ListedColormap(plt.cm.viridis(np.linspace(0.0, 0.9, n)))  # the lines' colours
+    colours = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0.5, n + 0.5))
     ax.figure.colorbar(colours, ax=ax, label="follower i", pad=0.01)
 
 
