@@ -283,3 +283,40 @@ def test_summary_orders_failures_first_and_needs_every_run_clean(tmp_path):
     assert not summarise([]).ok
     paths = plot_margins(rows, ["simulation.seed"], tmp_path)  # NaN margins do not break plots
     assert [p.name for p in paths] == ["margins.png", "margin_vs_parameters.png"]
+
+
+def test_ctrl_c_keeps_the_finished_rows_for_resume(base, tmp_path, monkeypatch, capsys):
+    from ppc_embedded.sim import runner
+    from ppc_embedded.sim.runner import Result
+
+    def one_then_ctrl_c(function, items, *, on_result, **options):
+        on_result(Result(0, function(items[0]), None, 0.5))
+        raise KeyboardInterrupt
+
+    out = tmp_path / "out"
+    path = campaign_file(tmp_path)
+    monkeypatch.setattr(runner, "run_many", one_then_ctrl_c)
+    assert campaign(base, "--campaign", path, "--out", out) == 130
+    rows = pq.read_table(out / "results.parquet").to_pylist()
+    assert [(r["run"], r["wall_s"]) for r in rows] == [(0, 0.5)]
+    assert not list(out.glob("*.partial"))
+    monkeypatch.undo()
+    assert campaign(base, "--campaign", path, "--out", out, "--resume") in (0, 1)
+    assert "(1 already in" in capsys.readouterr().err
+    assert len(pq.read_table(out / "results.parquet")) == 3
+
+
+def test_replay_simulates_one_run_with_its_faults_and_plots_it(base, tmp_path, capsys):
+    text = """
+runs: 2
+parameters: {platoon.vehicles: 2, simulation.duration: 1.0}
+faults: [{kind: sensor_dropout, vehicle: 1, start: 0.2, duration: 0.3}]
+"""
+    out = tmp_path / "out"
+    code = campaign(base, "--campaign", campaign_file(tmp_path, text), "--out", out, "--replay", 1)
+    assert code in (0, 1)
+    text = capsys.readouterr().out
+    assert "run 1: " in text
+    assert "fault0.sensor_dropout.vehicle=1" in text
+    assert (out / "replay" / "run_00001_errors.png").exists()
+    assert not (out / "results.parquet").exists()  # a replay runs nothing else
