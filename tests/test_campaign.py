@@ -228,6 +228,10 @@ def test_resume_runs_only_the_missing_rows(base, tmp_path, capsys):
     assert sorted(rows) == [0, 1, 2]
     for run in (0, 1):  # kept, not re-run
         assert rows[run]["wall_s"] == first[run]["wall_s"]
+    # fewer runs report on fewer, but keep every row in the file
+    assert campaign(base, "--campaign", path, "--out", out, "--runs", "1", "--resume") in (0, 1)
+    assert "1 runs, 1 completed" in capsys.readouterr().out
+    assert len(pq.read_table(out / "results.parquet")) == 3
     # another scenario space in the same file is refused
     assert campaign(base, "--campaign", path, "--out", out, "--seed", "9", "--resume") == 2
     assert "holds another campaign" in capsys.readouterr().err

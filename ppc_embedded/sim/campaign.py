@@ -750,9 +750,8 @@ def _run(args: argparse.Namespace) -> int:
     store = ResultStore(out / "results.parquet", columns)
     if store.path.exists() and not (args.resume or args.force):
         raise ConfigError(f"{store.path}: exists; use --resume to continue it or --force")
-    done = store.existing(campaign.digest) if args.resume else []
-    done = [row for row in done if row["run"] < campaign.runs]
-    seen = {row["run"] for row in done}
+    done = store.existing(campaign.digest) if args.resume else []  # all kept in the file
+    seen = {row["run"] for row in done if row["run"] < campaign.runs}
     todo = [case for case in cases if case.index not in seen]
     print(
         f"campaign {campaign.digest}: {campaign.runs} runs of {args.config}"
@@ -785,6 +784,7 @@ def _run(args: argparse.Namespace) -> int:
         store.close()
     wall = time.perf_counter() - started
     rows = _pyarrow().parquet.read_table(store.path).to_pylist()
+    rows = [row for row in rows if row["run"] < campaign.runs]  # the report covers --runs
     summary = report.summarise(rows, margin=args.margin)
     worst = [
         write_replay(campaign, cases[i], out / "worst", args.config, args.campaign)
