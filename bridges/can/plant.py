@@ -25,14 +25,22 @@ V2V (configs with a ``cooperative:`` section): the plant is every vehicle's V2V 
 between them, with the channel of :mod:`ppc_embedded.sim.v2v` (``simulation.v2v``: ``delay``,
 ``hop_delay``, ``loss``, ``lost_after``, ``restored_at``; or the ``--v2v-*`` options). Each tick
 it broadcasts the leader's state as vehicle 0 (speed, backward-difference acceleration, stamped
-with the tick) to follower 1 as ``V2VStateRx`` and ``V2VLeaderRx`` (Hops 0); a node j's
-``V2VState`` goes to follower j+1 as ``V2VStateRx`` after ``delay``, its relayed ``V2VLeader``
-as ``V2VLeaderRx`` after ``hop_delay`` (both rounded up to whole ticks, at least one: a frame
-received in tick k is delivered in tick k + 1 at the earliest, before that tick's sync). Every
-delivery is lost with probability ``loss`` (independently), and none is made during the outage
-``lost_after <= t < restored_at``. Since each node relays at its own tick, the leader state
-reaching follower i is at least ``delay + (i - 1) * max(hop_delay, 1 / rate_hz)`` old: the
-multi-hop relay delay along the string.
+with the tick) to follower 1 as ``V2VStateRx`` (after ``delay``); a node j's ``V2VState`` goes
+to follower j+1 as ``V2VStateRx`` after ``delay``. The leader state travels down the string by
+multi-hop relay, ``relay``:
+
+* ``"radio"`` (default; the simulator's channel, :class:`ppc_embedded.sim.v2v.Channel`): the
+  radios forward it on reception, so follower i receives it as ``V2VLeaderRx`` with Hops i-1
+  after ``delay + (i - 1) * hop_delay``; the nodes' own ``V2VLeader`` frames are not needed;
+* ``"node"``: each node relays at its own tick (its ``V2VLeader``, Hops + 1), delivered to its
+  follower after ``hop_delay``: at least one control tick per hop, so follower i's copy is at
+  least ``delay + (i - 1) * max(hop_delay, 1 / rate_hz)`` old (1.5 s at the tail of 150
+  vehicles at 100 Hz).
+
+Delays are rounded up to whole ticks, at least one (a frame received in tick k is delivered in
+tick k + 1 at the earliest, before that tick's sync). Every delivery is lost with probability
+``loss`` (independently; in ``radio`` mode per end-to-end delivery, as in the simulator), and
+none is made during the outage ``lost_after <= t < restored_at``.
 """
 
 from __future__ import annotations
@@ -70,13 +78,14 @@ from bridges.runtime import Shutdown, Ticker
 from ppc_embedded import PlatoonConfig, load_config
 from ppc_embedded.sim.models import RangeSensor, build_plant
 from ppc_embedded.sim.scenario import SimulationSpec, simulation_spec
-from ppc_embedded.sim.v2v import V2VSpec, v2v_spec
+from ppc_embedded.sim.v2v import Channel, V2VSpec, v2v_spec
 
-__all__ = ["CanPlant", "Dropout", "Faults", "add_arguments", "run"]
+__all__ = ["RELAYS", "CanPlant", "Dropout", "Faults", "add_arguments", "run", "v2v_from_args"]
 
 log = logging.getLogger(__name__)
 
 GARBAGE_KINDS = ("checksum", "length", "replay", "unknown")
+RELAYS = ("radio", "node")
 
 
 @dataclass(frozen=True)
@@ -141,7 +150,8 @@ class CanPlant:
 
     ``buses``: one shared bus, or one per vehicle (index i-1 for follower i). The caller opens
     and closes them; :meth:`close` flushes the recordings. ``v2v``: the V2V channel (default
-    the config's ``simulation.v2v``); ``platoon_clock``: the clock of the V2V stamps (default
+    the config's ``simulation.v2v``); ``relay``: who relays the leader state (``RELAYS``, see the
+    module docstring); ``platoon_clock``: the clock of the V2V stamps (default
     plant time; real-time runs against nodes on other clocks pass a synchronised wall clock).
     """
 
@@ -161,6 +171,7 @@ class CanPlant:
         command_timeout: float | None = None,
         wait_timeout: float = 0.5,
         v2v: V2VSpec | None = None,
+        relay: str = "radio",
         platoon_clock: Callable[[], float] | None = None,
     ) -> None:
         n = config.vehicles
@@ -209,9 +220,14 @@ class CanPlant:
         self.cooperative = config.cooperation is not None
         self.v2v = v2v_spec(config) if v2v is None else v2v
         self.platoon_clock = platoon_clock
-        self.v2v_delay_ticks = _ticks(self.v2v.delay, self.dt)
-        self.v2v_hop_ticks = _ticks(self.v2v.hop_delay, self.dt)
+        if relay not in RELAYS:
+            raise ValueError(f"relay must be one of {RELAYS}, got {relay!r}")
+        self.relay = relay
         self._v2v_rng = np.random.default_rng(self.faults.seed + 1)
+        channel = Channel(self.v2v, n, self.dt, self._v2v_rng)  # its latency rounding
+        self.v2v_delay_ticks = channel.delay_ticks
+        self.v2v_leader_ticks = channel.leader_ticks.tolist()  # radio relay, per follower
+        self.v2v_hop_ticks = max(1, math.ceil(self.v2v.hop_delay / self.dt - 1e-9))
         self._v2v_due: collections.defaultdict[int, list[V2VStateRx | V2VLeaderRx]] = (
             collections.defaultdict(list)
         )
@@ -275,8 +291,12 @@ class CanPlant:
         accel = 0.0 if math.isnan(self._leader_speed) else (speed - self._leader_speed) / self.dt
         self._leader_speed = speed
         stamp = stamp_ms(t if self.platoon_clock is None else self.platoon_clock())
-        due = self._v2v_due[k + self.v2v_delay_ticks]
-        due += (V2VStateRx(1, speed, accel, stamp), V2VLeaderRx(1, speed, accel, stamp, 0))
+        self._v2v_due[k + self.v2v_delay_ticks].append(V2VStateRx(1, speed, accel, stamp))
+        if self.relay == "node":
+            self._v2v_due[k + self.v2v_delay_ticks].append(V2VLeaderRx(1, speed, accel, stamp, 0))
+        else:
+            for i, ticks in enumerate(self.v2v_leader_ticks, start=1):
+                self._v2v_due[k + ticks].append(V2VLeaderRx(i, speed, accel, stamp, i - 1))
         spec = self.v2v
         outage = spec.lost_after <= t < spec.restored_at
         for frame in self._v2v_due.pop(k, ()):
@@ -294,7 +314,7 @@ class CanPlant:
         if type(frame) is V2VState:
             rx = V2VStateRx(receiver, frame.speed, frame.accel, frame.stamp)
             self._v2v_due[self.tick + self.v2v_delay_ticks].append(rx)
-        else:
+        elif self.relay == "node":
             rx = V2VLeaderRx(receiver, frame.speed, frame.accel, frame.stamp, frame.hops)
             self._v2v_due[self.tick + self.v2v_hop_ticks].append(rx)
 
@@ -431,11 +451,6 @@ class CanPlant:
                 recorder.close()
 
 
-def _ticks(delay: float, dt: float) -> int:
-    """A channel delay in whole ticks, rounded up, at least one."""
-    return max(1, math.ceil(delay / dt - 1e-9))
-
-
 def _finite(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
 
@@ -481,6 +496,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         ("--v2v-restore-at", "restored_at", "V2V back from this plant time on [s]"),
     ):
         v2v.add_argument(flag, dest=f"v2v_{key}", type=float, default=None, help=text)
+    v2v.add_argument(
+        "--v2v-relay",
+        choices=RELAYS,
+        default="radio",
+        help="radio: radios forward the leader state on reception (the simulator's channel); "
+        "node: each node relays it at its own tick (default radio)",
+    )
 
 
 def v2v_from_args(config: PlatoonConfig, args: argparse.Namespace) -> V2VSpec:
@@ -519,6 +541,7 @@ def run(args: argparse.Namespace) -> int:
         record_every=args.record_every,
         wait_timeout=args.wait_timeout,
         v2v=v2v_from_args(config, args),
+        relay=args.v2v_relay,
         platoon_clock=None if args.lockstep else time.time,
     )
     shutdown.on_close(plant.close)

@@ -71,13 +71,12 @@ class V2VLink:
         self.relay_timeout = cooperation.timeout if cooperation is not None else 0.0
         self.received = 0  #: V2V frames accepted from the radio
         self.rejected = 0  #: frames dropped for a stamp from the future
+        self.leader_age = math.inf  #: age [s] of the newest leader state at the last tick
+        self.leader_hops = -1  #: radio hops it took to reach this node (-1: none yet)
         self._ids = (
-            {
-                codec.arbitration_id(V2VStateRx, vehicle): "state",
-                codec.arbitration_id(V2VLeaderRx, vehicle): "leader",
-            }
+            {codec.arbitration_id(cls, vehicle) for cls in (V2VStateRx, V2VLeaderRx)}
             if self.enabled
-            else {}
+            else set()
         )
         self._state: V2VStateRx | None = None  # newest received, written by on_message
         self._leader: V2VLeaderRx | None = None
@@ -96,8 +95,7 @@ class V2VLink:
 
     def on_message(self, msg: can.Message) -> bool:
         """Take ``msg`` if it is a V2V frame for this node (True: consumed, valid or not)."""
-        kind = self._ids.get(msg.arbitration_id)
-        if kind is None or not msg.is_extended_id:
+        if msg.arbitration_id not in self._ids or not msg.is_extended_id:
             return False
         frame = self.codec.decode(msg)
         if isinstance(frame, V2VStateRx):
@@ -129,16 +127,20 @@ class V2VLink:
                 )
         relay = None
         if leader is not None:
-            stamp = self._stamp(t, now, leader.stamp, count=leader is not self._fed_leader)
-            if leader is not self._fed_leader:
-                self._fed_leader = leader
-                if stamp is not None:
+            new = leader is not self._fed_leader
+            self._fed_leader = leader
+            stamp = self._stamp(t, now, leader.stamp, count=new)
+            if stamp is not None:
+                if new:
                     self.controller.cooperate(
                         stamp, leader_speed=leader.speed, leader_accel=leader.accel
                     )
-            if stamp is not None and t - stamp <= self.relay_timeout:
-                hops = min(leader.hops + 1, MAX_HOPS)
-                relay = V2VLeader(self.vehicle, leader.speed, leader.accel, leader.stamp, hops)
+                self.leader_age = t - stamp
+                self.leader_hops = min(leader.hops + 1, MAX_HOPS)
+                if self.leader_age <= self.relay_timeout:
+                    relay = V2VLeader(
+                        self.vehicle, leader.speed, leader.accel, leader.stamp, self.leader_hops
+                    )
         frames: list[V2VState | V2VLeader] = []
         if speed is not None and math.isfinite(speed):
             accel = (speed - self._speed) / (t - self._speed_t) if t > self._speed_t else 0.0

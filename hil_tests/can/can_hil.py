@@ -10,11 +10,9 @@ from typing import Any
 import can
 import numpy as np
 
-from bridges.can.codec import FrontRange, PlantSync, RearRange, Speed
 from bridges.can.node import CanNode
 from bridges.can.plant import CanPlant
 from bridges.can.recording import read_states
-from bridges.can.v2v import V2VLink
 from ppc_embedded import PlatoonConfig
 from ppc_embedded.law import funnel_margin, performance
 
@@ -25,36 +23,6 @@ HERE = Path(__file__).resolve().parent
 def config_path(name: str) -> Path:
     local = HERE / name
     return local if local.exists() else ROOT / "config" / name
-
-
-class HilNode(CanNode):
-    """A :class:`CanNode` with the few lines that bridges/can/node.py still lacks (its owner is
-    adding them): acceptance filters from the codec (29-bit identifiers) and the V2V link
-    (:mod:`bridges.can.v2v`). Nothing else of the node is changed or copied."""
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self.v2v = V2VLink(self.codec, self.vehicle, self.controller)
-
-    def can_filters(self) -> list[dict[str, Any]]:
-        codec, i = self.codec, self.vehicle
-        keys = {FrontRange: "front", RearRange: "rear", Speed: "speed"}
-        own = [
-            codec.acceptance_filter(c, i) for c, key in keys.items() if key in self.inputs.timeouts
-        ]
-        return [*own, codec.acceptance_filter(PlantSync, 0), *self.v2v.filters()]
-
-    def _on_message(self, msg: can.Message) -> None:
-        if not self.v2v.on_message(msg):
-            super()._on_message(msg)
-
-    def _tick(self, k: int, t: float) -> None:
-        speed = (
-            self.inputs.get("speed", self.driver.now()) if self.config.mode == "dynamic" else None
-        )
-        for frame in self.v2v.tick(t, self.controller.output if speed is None else speed):
-            self._send(frame)
-        super()._tick(k, t)
 
 
 @dataclass
@@ -81,7 +49,7 @@ class Platoon:
         node.bus.shutdown()
 
     def start_node(self, vehicle: int, **kwargs: Any) -> CanNode:
-        node = HilNode(self.config, vehicle, self.open_node_bus(vehicle), lockstep=True, **kwargs)
+        node = CanNode(self.config, vehicle, self.open_node_bus(vehicle), lockstep=True, **kwargs)
         node.start()
         self.nodes[vehicle] = node
         return node

@@ -57,3 +57,10 @@ def platoon(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Callable
     yield make
     for p in made:
         p.close()
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers",
+        "large: N = 150 nodes on one bus for 20 s of plant time (minutes; not in the VM subset)",
+    )

@@ -11,9 +11,10 @@ import uuid
 
 import numpy as np
 import pytest
-from can_hil import HilNode, assert_gaps_within, config_path, funnel_margins
+from can_hil import assert_gaps_within, config_path, funnel_margins
 
 from bridges.can.bus import open_bus
+from bridges.can.node import CanNode
 from bridges.can.plant import CanPlant
 from bridges.can.recording import read_states
 from ppc_embedded import Status, load_config
@@ -44,7 +45,7 @@ def test_tuned_config_holds_in_real_time(name, seconds, tmp_path, request):
     node_buses = [open_bus(interface, channel(i)) for i in range(1, n + 1)]
     states = tmp_path / "states.csv"
     plant = CanPlant(config, plant_buses, lockstep=False, states_csv=states, record_every=2)
-    nodes = [HilNode(config, i, node_buses[i - 1], lockstep=False) for i in range(1, n + 1)]
+    nodes = [CanNode(config, i, node_buses[i - 1], lockstep=False) for i in range(1, n + 1)]
     try:
         for node in nodes:
             node.start()

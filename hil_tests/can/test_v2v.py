@@ -1,0 +1,217 @@
+"""V2V on CAN: the node-side link (bridges/can/v2v.py) and the plant's emulated radio.
+
+The unit tests drive :class:`~bridges.can.v2v.V2VLink` with frames and a recording stand-in for
+the controller; the HIL tests run cooperative platoons in lock-step and cut V2V mid-run.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+from can_hil import assert_gaps_within, config_path, funnel_margins
+from filtered_bus import FilteredVirtualBus
+
+from bridges.can.bus import open_bus
+from bridges.can.codec import (
+    Codec,
+    NodeState,
+    V2VLeader,
+    V2VLeaderRx,
+    V2VState,
+    V2VStateRx,
+    stamp_ms,
+)
+from bridges.can.node import CanNode
+from bridges.can.plant import CanPlant
+from bridges.can.recording import read_states
+from bridges.can.v2v import V2VLink
+from ppc_embedded import Status, load_config
+from ppc_embedded.controller import Cooperation
+from ppc_embedded.sim.v2v import V2VSpec
+
+V2V_LOST = int(Status.V2V_LOST)
+COOPERATIVE = {"leader_speed": 1.0, "timeout": 0.5}  # leader speed feed-forward (issue 9)
+
+
+@dataclass
+class RecordingController:
+    """What V2VLink uses of a VehicleController: ``cooperation`` and ``cooperate``."""
+
+    cooperation: Cooperation | None = field(default_factory=lambda: Cooperation(leader_speed=1.0))
+    calls: list[tuple[float, dict[str, float]]] = field(default_factory=list)
+
+    def cooperate(self, stamp: float, **values: float) -> None:
+        self.calls.append((stamp, values))
+
+
+def link_and_radio(vehicle: int = 3, **controller) -> tuple[V2VLink, RecordingController, Codec]:
+    ctrl = RecordingController(**controller)
+    return V2VLink(Codec(), vehicle, ctrl), ctrl, Codec()
+
+
+def test_received_states_reach_the_controller_with_their_stamps():
+    """A predecessor state measured 30 ms ago and a leader state 70 ms ago (two hops) arrive:
+    at tick t the controller gets them stamped t - 0.03 and t - 0.07, once each."""
+    link, ctrl, radio = link_and_radio()
+    t = 12.34
+    assert link.on_message(radio.encode(V2VStateRx(3, 20.0, 0.5, stamp_ms(t - 0.03))))
+    assert link.on_message(radio.encode(V2VLeaderRx(3, 22.0, -1.0, stamp_ms(t - 0.07), 1)))
+    link.tick(t, 19.0)
+    (s1, v1), (s2, v2) = ctrl.calls
+    assert s1 == pytest.approx(t - 0.03) and v1 == {
+        "predecessor_speed": 20.0,
+        "predecessor_accel": 0.5,
+    }
+    assert s2 == pytest.approx(t - 0.07) and v2 == {"leader_speed": 22.0, "leader_accel": -1.0}
+    assert link.leader_age == pytest.approx(0.07) and link.leader_hops == 2
+    link.tick(t + 0.01, 19.0)
+    assert len(ctrl.calls) == 2  # nothing new arrived: nothing fed again
+
+
+def test_own_state_and_relay():
+    """Each tick: the node's own V2VState (speed, backward-difference acceleration, stamped now)
+    and the leader state relayed with Hops + 1 and the leader's stamp, until it is older than the
+    cooperation timeout (0.5 s)."""
+    link, _, radio = link_and_radio()
+    leader_stamp = stamp_ms(1.0)
+    link.on_message(radio.encode(V2VLeaderRx(3, 22.0, 0.25, leader_stamp, 4)))
+    first = link.tick(1.01, 10.0)
+    assert first == [
+        V2VState(3, 10.0, 0.0, stamp_ms(1.01)),
+        V2VLeader(3, 22.0, 0.25, leader_stamp, 5),
+    ]
+    own, relay = link.tick(1.02, 10.1)
+    assert own.accel == pytest.approx(10.0) and own.stamp == stamp_ms(1.02)
+    assert relay == first[1]
+    assert link.tick(1.6, 10.1) == [V2VState(3, 10.1, 0.0, stamp_ms(1.6))]  # too old to relay
+    assert link.tick(1.61, None) == [] and link.tick(1.62, math.nan) == []
+
+
+def test_future_stamps_wrong_frames_and_inert_link():
+    link, ctrl, radio = link_and_radio()
+    link.on_message(radio.encode(V2VStateRx(3, 20.0, 0.0, stamp_ms(5.0 + 0.2))))
+    link.tick(5.0, 1.0)
+    assert ctrl.calls == [] and link.rejected == 1
+    other = radio.encode(V2VStateRx(4, 20.0, 0.0, 0))  # for the next vehicle
+    assert not link.on_message(other)
+    short = radio.encode(V2VStateRx(3, 20.0, 0.0, stamp_ms(5.0)))
+    short.data = short.data[:7]
+    short.dlc = 7
+    assert link.on_message(short) and link.codec.errors["length"] == 1
+    inert, ctrl, radio = link_and_radio(cooperation=None)
+    assert inert.filters() == [] and inert.tick(1.0, 3.0) == []
+    assert not inert.on_message(radio.encode(V2VStateRx(3, 20.0, 0.0, 0)))
+
+
+def cooperative(name: str = "paper_pf_100hz.yaml", **platoon):
+    config = load_config(config_path(name))
+    if platoon:
+        config = config.replace("platoon", **platoon)
+    return config.replace("cooperative", **COOPERATIVE)
+
+
+def v2v_lost(s, start: float = -np.inf, stop: float = np.inf) -> np.ndarray:
+    window = (s["t"] >= start) & (s["t"] < stop)
+    flags = s["flags"][window]
+    return (flags >= 0) & ((flags.astype(int) & V2V_LOST) != 0)
+
+
+@pytest.mark.vcan
+def test_v2v_lost_mid_run_falls_back_and_recovers(platoon):
+    """Leader-speed feed-forward, N = 10 at 100 Hz; V2V lost from t = 3 s to 5 s. Status frames
+    of every follower report V2V_LOST once the information is older than the 0.5 s timeout,
+    the gaps stay in (Delta_col, Delta_con) throughout, and the flag clears after V2V returns."""
+    config = cooperative()
+    p = platoon("", config=config, v2v=V2VSpec(lost_after=3.0, restored_at=5.0))
+    p.run(7.0)
+    s = p.states()
+    assert_gaps_within(config, s["gap"])
+    assert not v2v_lost(s, 1.0, 3.0).any()  # running normally before the cut
+    assert v2v_lost(s, 3.6, 5.0).all(axis=0).all()  # every follower falls back
+    assert not v2v_lost(s, 5.2).any()  # and recovers (status every tick here)
+    assert p.plant.counters.v2v_lost > 0 and p.plant.counters.v2v_delivered > 0
+    assert all(node.v2v.received > 0 and node.v2v.rejected == 0 for node in p.nodes.values())
+    assert all(node.codec.rejected == 0 for node in p.nodes.values())
+
+
+def test_v2v_delay_and_loss_keep_it_cooperative(platoon):
+    """100 ms V2V latency and 20 % loss (issue 9's target): the information stays younger than
+    the timeout, so no follower falls back after the start, and the gaps stay in range."""
+    config = cooperative()
+    p = platoon("", config=config, v2v=V2VSpec(delay=0.1, loss=0.2))
+    p.run(5.0)
+    s = p.states()
+    assert_gaps_within(config, s["gap"])
+    assert not v2v_lost(s, 1.0).any()
+    lost, delivered = p.plant.counters.v2v_lost, p.plant.counters.v2v_delivered
+    assert 0.15 < lost / (lost + delivered) < 0.25
+    ages = [node.v2v.leader_age for node in p.nodes.values()]
+    assert min(ages) >= 0.1 - 1e-9 and max(ages) < 0.5
+
+
+def test_node_relay_costs_a_tick_per_hop(platoon):
+    """relay="node": each node relays the leader state at its own tick, so follower i's copy has
+    taken i hops and is at least delay + (i - 1) / rate_hz old (here delay = 20 ms, hop_delay 0
+    rounds up to one tick)."""
+    config = cooperative()
+    p = platoon("", config=config, v2v=V2VSpec(delay=0.02), relay="node")
+    p.run(1.0)
+    dt = 1.0 / config.rate_hz
+    for i, node in p.nodes.items():
+        assert node.v2v.leader_hops == i
+        assert node.v2v.leader_age == pytest.approx(0.02 + (i - 1) * dt, abs=1e-6)
+
+
+LARGE = "large_pf_100hz.yaml"
+
+
+@pytest.mark.large
+def test_large_platoon_150_nodes_on_one_bus(request, tmp_path):
+    """Issue 9's HIL target: the large config (N = 150, 100 Hz, |u| <= 30 kN) lock-step for its
+    first 20 s, 150 CanNode objects and the plant on ONE bus in this process.
+
+    Bus: ``--can-channel`` if given (e.g. vcan0, kernel filters), else a FilteredVirtualBus
+    (python-can's ``virtual`` copies every frame to all 151 members: 3.4 ms per send, hours for
+    this run). Status frames at 10 Hz instead of 100 (OR-ed flags: no event lost) keep the frames
+    per tick down. Every command of every tick must arrive; the guarantees must hold.
+    """
+    path = config_path(LARGE)
+    config = load_config(path) if path.exists() else cooperative(vehicles=150)
+    assert config.vehicles == 150 and config.rate_hz == 100.0
+    shared = request.config.getoption("--can-channel")
+    interface = request.config.getoption("--can-interface")
+    name = f"large-{tmp_path.name}"
+
+    def bus():
+        return open_bus(interface, shared) if shared else FilteredVirtualBus(name)
+
+    buses = [bus() for _ in range(151)]
+    states = tmp_path / "states.csv"
+    plant = CanPlant(config, buses[:1], lockstep=True, states_csv=states, record_every=10)
+    nodes = [
+        CanNode(config, i, buses[i], lockstep=True, status_rate_hz=10.0) for i in range(1, 151)
+    ]
+    try:
+        for node in nodes:
+            node.start()
+        plant.run(20.0)
+    finally:
+        for node in nodes:
+            node.stop()
+        plant.close()
+        for b in buses:
+            b.shutdown()
+    c = plant.counters
+    assert c.commands == 150 * 2000 and not c.missing and c.late == 0
+    s = read_states(states)
+    assert_gaps_within(config, s["gap"])
+    margins = funnel_margins(config, s["t"], s["gap"])
+    assert margins.min() > 0.0, (
+        f"funnel left: min {margins.min():.3f} at {margins.min(0).argmin() + 1}"
+    )
+    flags = s["flags"][s["flags"] >= 0].astype(int)
+    assert not np.any(flags & int(Status.FUNNEL_VIOLATION))
+    assert all(node.state == NodeState.ENGAGED and node.codec.rejected == 0 for node in nodes)
