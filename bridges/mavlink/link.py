@@ -74,6 +74,11 @@ class Link:
         with self._lock:
             self.conn.mav.send(msg)
 
+    def forward(self, frame: bytes) -> None:
+        """Write an already packed frame unchanged (routing: source ids and signature kept)."""
+        with self._lock:
+            self.conn.write(frame)
+
     def wait(self, timeout: float) -> bool:
         """Block up to ``timeout`` s for input; True if some may be readable."""
         return wait_any([self], timeout)

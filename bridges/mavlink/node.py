@@ -50,6 +50,7 @@ from bridges.mavlink.protocol import (
     BODY_FRAMES,
     HOLD,
     PX4_HOLD,
+    V2V_MESSAGE,
     add_signing_arguments,
     check_lockstep_rate,
     forward_speed,
@@ -63,6 +64,7 @@ from bridges.mavlink.protocol import (
     setpoint_message,
     signing_key_from,
     statustext_message,
+    v2v_message,
 )
 from bridges.runtime import (
     Freshness,
@@ -93,7 +95,7 @@ STREAM_IDS = (
     mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR,
 )
 STATES = ("waiting", "lost", "standby", "active", "fault")  # index = the CSV's state code
-RETRY_PERIOD = 1.0  # s (driver time) to wait for an ACK, or for the heartbeat to show the change
+RETRY_PERIOD = 1.5  # s (driver time) to wait for an ACK, or for the 1 Hz heartbeat to show it
 MAX_ATTEMPTS = 5  # unanswered stream requests before giving up on a stream
 BACKOFF_FIRST = 0.5  # s after the first refusal of an arm / mode request ...
 BACKOFF_MAX = 4.0  # ... doubling up to this
@@ -101,6 +103,7 @@ BACKOFF_MAX = 4.0  # ... doubling up to this
 INTERVAL_LADDER_MS = (10, 20, 25, 40, 50, 100, 200, 250, 500, 1000)
 INPUT_RATE_TOLERANCE = 0.9  # engage only if inputs arrive at >= 90% of the rate needed
 RATE_WINDOW = 11  # arrivals per input over which the rate is measured
+ACCEL_FILTER = 0.1  # s: low-pass of the own acceleration estimate sent over V2V
 _REFUSALS = {
     mavlink.MAV_RESULT_DENIED,
     mavlink.MAV_RESULT_FAILED,
@@ -136,6 +139,9 @@ class NodeOptions:
     reversing: bool = True
     frame: int = mavlink.MAV_FRAME_BODY_NED
     signing_key: bytes | None = field(default=None, repr=False)
+    v2v_broadcast: bool = False  # send this vehicle's state (V2V_MESSAGE) every tick
+    v2v_leader: int | None = None  # system id whose V2V_MESSAGE is the leader's state
+    v2v_predecessor: int | None = None  # ... and the predecessor's (follower 1: the leader's)
 
     def __post_init__(self) -> None:
         if self.clock not in CLOCKS:
@@ -259,6 +265,9 @@ class MavlinkNode(Background):
         self.input_rates_needed = required_input_rates(config)
         self._arrivals = {name: deque(maxlen=RATE_WINDOW) for name in ("front", "rear", "speed")}
         self.position: float | None = None  # along the heading [m]
+        self.accel: float | None = None  # own acceleration, from the speed samples [m/s^2]
+        self._last_speed: tuple[float, float] | None = None  # (stamp, speed)
+        self.v2v_received = 0  #: V2V states handed to the controller
         self.link = Link(
             options.url,
             source_system=options.source_system,
@@ -307,6 +316,10 @@ class MavlinkNode(Background):
         if kind == "COMMAND_LONG":  # from a GCS (any system), addressed to this node
             self._operator_command(msg)
             return
+        if kind == V2V_MESSAGE:
+            if src != self.target_system:  # the autopilot's own one is not V2V
+                self._v2v(msg, src)
+            return
         if src != self.target_system:
             return  # another system (GCS, other rovers on a shared link)
         now = self._now()
@@ -340,6 +353,43 @@ class MavlinkNode(Background):
     def _input(self, name: str, value: float | None, now: float) -> None:
         self.inputs.update(name, value, now)
         self._arrivals[name].append(now)
+        if name == "speed":
+            self._estimate_accel(value, now)
+
+    def _estimate_accel(self, speed: float | None, now: float) -> None:
+        """Own acceleration for V2V: speed differences, low-passed (time constant ACCEL_FILTER)."""
+        last, self._last_speed = self._last_speed, None if speed is None else (now, speed)
+        if speed is None or last is None or now <= last[0]:
+            return
+        dt = now - last[0]
+        raw = (speed - last[1]) / dt
+        previous = raw if self.accel is None else self.accel
+        self.accel = previous + dt / (ACCEL_FILTER + dt) * (raw - previous)
+
+    def _v2v_stamp(self, t: float) -> float:
+        """Our time in the V2V time base: lock-step plant time, else Unix time."""
+        return t if self.options.clock == "lockstep" else time.time()
+
+    def _v2v(self, msg: mavlink.MAVLink_local_position_ned_cov_message, src: int) -> None:
+        """A leader's / predecessor's state into ``VehicleController.cooperate`` (api.md 1)."""
+        o = self.options
+        leader, predecessor = src == o.v2v_leader, src == o.v2v_predecessor
+        if not (leader or predecessor):
+            return
+        sent = msg.time_usec / 1e6
+        now = self._now()
+        # the same time base as step's t: lock-step shares plant time; real time converts the
+        # sender's Unix stamp to our clock (needs the vehicles' clocks synchronised, e.g. NTP)
+        stamp = sent if o.clock == "lockstep" else now - (time.time() - sent)
+        nan = math.nan
+        self.controller.cooperate(
+            stamp,
+            leader_speed=msg.vx if leader else nan,
+            leader_accel=msg.ax if leader else nan,
+            predecessor_speed=msg.vx if predecessor else nan,
+            predecessor_accel=msg.ax if predecessor else nan,
+        )
+        self.v2v_received += 1
 
     def input_rate(self, name: str) -> float:
         """Measured arrival rate [Hz] of an input over its last RATE_WINDOW messages (0: < 2)."""
@@ -520,6 +570,8 @@ class MavlinkNode(Background):
             )
             return False
         why = _result_name(result)
+        if result == mavlink.MAV_RESULT_ACCEPTED:
+            why = "accepted, not in the heartbeat"
         if self._autopilot_text:
             why += f": {self._autopilot_text}"
         if retry_now:
@@ -580,6 +632,10 @@ class MavlinkNode(Background):
         self._transition(state, t)
         if self.target_system is not None:
             self._send_setpoint(t, command)
+            if self.options.v2v_broadcast and speed is not None and self.position is not None:
+                accel = math.nan if self.accel is None else self.accel
+                stamp_us = round(self._v2v_stamp(t) * 1e6)
+                self.link.send(v2v_message(stamp_us, self.position, speed, accel))
         self.last_command = command
         if self.on_tick is not None:
             self.on_tick(
@@ -781,6 +837,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="never command v < 0 (yaw_rate stays ignored; for rovers that must not back up)",
     )
     parser.add_argument("--frame", choices=sorted(BODY_FRAMES), default="body_ned")
+    parser.add_argument(
+        "--v2v-broadcast",
+        action="store_true",
+        help="send this vehicle's state (LOCAL_POSITION_NED_COV) every tick, for the others",
+    )
+    parser.add_argument("--v2v-leader", type=int, help="system id of the leader's V2V state")
+    parser.add_argument(
+        "--v2v-predecessor",
+        type=int,
+        help="system id of the predecessor's V2V state (follower 1: the leader's)",
+    )
     parser.add_argument("--duration", type=float, help="stop after this many seconds")
     parser.add_argument(
         "--csv", help="write one row per tick, in the run-file layout of ppc simulate (numpy)"
@@ -808,6 +875,9 @@ def options_from(args: argparse.Namespace) -> NodeOptions:
             reversing=not args.no_reverse,
             frame=BODY_FRAMES[args.frame],
             signing_key=signing_key_from(args),
+            v2v_broadcast=args.v2v_broadcast,
+            v2v_leader=args.v2v_leader,
+            v2v_predecessor=args.v2v_predecessor,
         )
     except ValueError as exc:
         raise ConfigError(str(exc)) from None

@@ -39,10 +39,12 @@ from bridges.mavlink.background import Background
 from bridges.mavlink.link import Link, wait_any
 from bridges.mavlink.protocol import (
     UNKNOWN_DISTANCE,
+    V2V_MESSAGE,
     add_signing_arguments,
     check_lockstep_rate,
     parse_orientation,
     signing_key_from,
+    v2v_message,
 )
 from bridges.runtime import Shutdown, Ticker
 from ppc_embedded.config import ConfigError, PlatoonConfig, load_config
@@ -98,6 +100,7 @@ class MavlinkRoverPlant(Background):
         substeps: int | None = None,
         lockstep_timeout: float = 1.0,
         leader_delay: float = 2.0,
+        v2v: bool = False,
         on_step: Callable[[MavlinkRoverPlant], None] | None = None,
     ) -> None:
         if config.mode != "kinematic":
@@ -112,8 +115,8 @@ class MavlinkRoverPlant(Background):
         ports = list(ports) if ports is not None else [0] * n
         if len(ports) != n:
             raise ValueError(f"need {n} ports (one per rover), got {len(ports)}")
-        if not 1 <= sysid_base <= 255 - n + 1:
-            raise ValueError(f"sysid_base must leave room for {n} system ids in 1..255")
+        if not 1 <= sysid_base <= 255 - n:
+            raise ValueError(f"sysid_base must leave room for {n + 1} system ids in 1..255")
         spec = simulation_spec(config)
         sensor = spec.sensor
         if not math.isfinite(sensor.max_range):
@@ -131,6 +134,16 @@ class MavlinkRoverPlant(Background):
         self.leader_delay = leader_delay
         self._ready_since: float | None = None
         self.on_step = on_step
+        self.v2v = v2v
+        self.leader_sysid = sysid_base + n  #: the leader's V2V broadcasts come from this system
+        self._leader_mav = mavlink.MAVLink(
+            None, self.leader_sysid, mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+        )
+        if signing_key is not None:
+            signing = self._leader_mav.signing
+            signing.secret_key, signing.sign_outgoing, signing.link_id = signing_key, True, 0
+            signing.timestamp = int((time.time() - 1420070400) * 100000)  # MAVLink 2 epoch
+        self.v2v_forwarded = 0  #: V2V frames routed between rovers
         self.rear_orientation = rear_orientation
         self.plant, self.front_sensor = build_plant(config, spec, seed)
         self.leader = _HeldLeader(self.plant.leader)
@@ -196,8 +209,19 @@ class MavlinkRoverPlant(Background):
                 if t < rover.down_until:
                     continue
                 rover.attached = True
+                if self.v2v and msg.get_type() == V2V_MESSAGE:
+                    self._route(rover, msg.get_msgbuf())
+                    continue
                 for reply in rover.autopilot.handle(msg, t):
                     rover.link.send(reply)
+
+    def _route(self, source: _Rover | None, frame: bytes) -> None:
+        """ArduPilot's routing over the platoon's shared radio: a broadcast reaches every other
+        rover's link unchanged (rovers whose radio is down miss it)."""
+        for rover in self.rovers:
+            if rover is not source and self.t >= rover.down_until:
+                rover.link.forward(frame)
+                self.v2v_forwarded += 1
 
     def _serve_until(self, duration: float) -> None:
         end = time.monotonic() + duration
@@ -215,6 +239,12 @@ class MavlinkRoverPlant(Background):
         rear_true = np.append(gaps[1:], math.inf)
         front = self.front_sensor.measure(t, gaps)
         rear = self.rear_sensor.measure(t, rear_true)
+        if self.v2v:  # the leader's own broadcast, every step
+            speed = float(self.plant.v[0])
+            accel = (speed - self.leader.speed(t - self.dt)) / self.dt if t > 0 else 0.0
+            stamp = t if lockstep else time.time()  # lock-step: plant time; else Unix time
+            state = v2v_message(round(stamp * 1e6), float(self.plant.p[0]), speed, accel)
+            self._route(None, state.pack(self._leader_mav))
         for rover in self.rovers:
             if t < rover.down_until:
                 continue
@@ -427,6 +457,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=2.0,
         help="s the rovers must be armed in GUIDED before the leader starts",
     )
+    parser.add_argument(
+        "--v2v",
+        action="store_true",
+        help="route V2V states between the rovers and broadcast the leader's (system id "
+        "SYSID_BASE + N)",
+    )
     add_signing_arguments(parser)
     parser.add_argument("--csv", help="write the true states in the run-file layout (ppc plot)")
 
@@ -486,11 +522,14 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         lockstep_timeout=args.lockstep_timeout,
         leader_delay=args.leader_delay,
+        v2v=args.v2v,
         on_step=sink,
     )
     shutdown.on_close(plant.stop)
     for i, (ap, url) in enumerate(zip(plant.autopilots, plant.urls, strict=True), start=1):
         print(f"rover {i}: sysid {ap.sysid}, node --vehicle {i} --url {url}", flush=True)
+    if args.v2v:
+        print(f"leader: V2V from sysid {plant.leader_sysid}", flush=True)
     plant.start(args.duration)
     try:
         while plant.running and not shutdown.wait(0.2):

@@ -25,6 +25,7 @@ __all__ = [
     "PX4_HOLD",
     "PX4_OFFBOARD",
     "ROVER_MODES",
+    "V2V_MESSAGE",
     "SetpointMask",
     "add_signing_arguments",
     "check_lockstep_rate",
@@ -42,6 +43,7 @@ __all__ = [
     "setpoint_message",
     "signing_key_from",
     "statustext_message",
+    "v2v_message",
     "velocity_type_mask",
 ]
 
@@ -167,6 +169,33 @@ def setpoint_message(
         0.0,
         0.0,
         0.0,
+    )
+
+
+V2V_MESSAGE = "LOCAL_POSITION_NED_COV"  # the vehicle-state broadcast of the V2V link
+_NO_COVARIANCE = [math.nan] + [0.0] * 44  # "first element NaN if unknown"
+
+
+def v2v_message(
+    stamp_us: int, position: float, speed: float, accel: float
+) -> mavlink.MAVLink_local_position_ned_cov_message:
+    """A vehicle's longitudinal state for V2V: ``LOCAL_POSITION_NED_COV`` (id 64) with x the
+    position along the track, vx the signed speed, ax the acceleration (NaN: unknown), and
+    ``time_usec`` the time it is valid at. It is a broadcast (no target), so ArduPilot's and
+    PX4's MAVLink routing forward it to every other link, with its source ids, unchanged."""
+    return mavlink.MAVLink_local_position_ned_cov_message(
+        max(0, int(stamp_us)),
+        mavlink.MAV_ESTIMATOR_TYPE_NAIVE,
+        position,
+        0.0,
+        0.0,
+        speed,
+        0.0,
+        0.0,
+        accel,
+        0.0,
+        0.0,
+        _NO_COVARIANCE,
     )
 
 
