@@ -133,8 +133,38 @@ def test_is_guided():
 def test_parse_mode():
     assert p.parse_mode("guided") == 15
     assert p.parse_mode("4") == 4
+    assert p.parse_mode("offboard") == p.PX4_OFFBOARD == 6 << 16
     with pytest.raises(ValueError, match="unknown mode"):
         p.parse_mode("LAND")
+
+
+def test_set_mode_params_and_mode_reached():
+    """ArduPilot: custom_mode in param2; PX4: main and sub mode in param2 and param3."""
+    flag = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert p.set_mode_params(15) == (flag, 15.0, 0.0)
+    assert p.set_mode_params(p.PX4_OFFBOARD) == (flag, 6.0, 0.0)
+    assert p.set_mode_params(p.PX4_HOLD) == (flag, 4.0, 3.0)
+    assert p.px4_custom_mode(4, 3) == p.PX4_HOLD == (4 << 16) | (3 << 24)
+    ardupilot, px4 = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, mavlink.MAV_AUTOPILOT_PX4
+    assert p.mode_reached(ardupilot, 15, 15) and not p.mode_reached(ardupilot, 4, 15)
+    assert not p.mode_reached(ardupilot, None, 15)
+    assert p.mode_reached(px4, p.PX4_OFFBOARD | 1 << 24, p.PX4_OFFBOARD)  # sub mode ignored
+    assert not p.mode_reached(px4, p.PX4_HOLD, p.PX4_OFFBOARD)
+
+
+@given(
+    st.integers(0, 2**63 - 1),
+    finite,
+    st.floats(-5, 5, allow_nan=False),
+    st.one_of(st.floats(-20, 20, allow_nan=False), st.just(math.nan)),
+)
+def test_v2v_message_roundtrip(stamp_us, position, speed, accel):
+    msg = _roundtrip(p.v2v_message(stamp_us, position, speed, accel))
+    assert msg.get_type() == p.V2V_MESSAGE and msg.time_usec == stamp_us
+    assert msg.x == pytest.approx(position, rel=1e-6, abs=1e-4)
+    assert msg.vx == pytest.approx(speed, rel=1e-6, abs=1e-6)
+    assert math.isnan(msg.ax) if math.isnan(accel) else msg.ax == pytest.approx(accel, abs=1e-5)
+    assert math.isnan(msg.covariance[0])  # "unknown covariance"
 
 
 def test_parse_orientation():
