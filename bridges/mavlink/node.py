@@ -29,6 +29,13 @@ deadline (``--arm-deadline``, ``--mode-deadline``). States, each tick:
   and the node re-engages only after the start-up checks.
 
 Every change of state and every fault is logged and sent as STATUSTEXT.
+
+V2V (api.md item 1): with ``v2v_broadcast`` the node sends its vehicle's state every tick as
+``LOCAL_POSITION_NED_COV`` (position, speed, acceleration, valid-at time; a broadcast, so the
+autopilots' routing carries it to the platoon), and it feeds the states of the systems
+``v2v_leader`` and ``v2v_predecessor`` into ``VehicleController.cooperate``. The leader's state
+reaches follower i through the routers with the leader's own source ids (no re-encoding by the
+followers in between). Time base: lock-step plant time, else Unix time (synchronised clocks).
 """
 
 from __future__ import annotations

@@ -1,12 +1,20 @@
 """``ppc plant mavlink``: the platoon of the paper's robot experiment behind emulated autopilots.
 
-One simulated ArduPilot Rover per follower (:class:`~bridges.mavlink.autopilot.RoverAutopilot`),
-each with its own system id and UDP port on 127.0.0.1 (``udpin``: it answers whoever talks to
-it). The physics is :mod:`ppc_embedded.sim.models`: the scripted leader, the followers'
-first-order speed response (``KinematicRobots``) and the infrared ``RangeSensor`` of the
-``simulation:`` section, one for the front and one for the rear of every rover. Each rover
-streams HEARTBEAT (1 Hz), ATTITUDE, LOCAL_POSITION_NED and DISTANCE_SENSOR (front: orientation
-0, rear: ``rear_orientation``) at the rates the node asks for (1 Hz until it does).
+One emulated autopilot per follower (:class:`~bridges.mavlink.autopilot.RoverAutopilot`, or
+:class:`~bridges.mavlink.autopilot.Px4Autopilot` with ``autopilot="px4"``), each with its own
+system id and UDP port on 127.0.0.1 (``udpin``: it answers whoever talks to it). The physics
+is :mod:`ppc_embedded.sim.models` through ``build_plant`` / ``Plant.advance``: the scripted
+leader, the followers' speed response of ``simulation.vehicle`` (first or second order, dead
+time, acceleration limits) and the ``RangeSensor`` of ``simulation.sensor``, one for the front
+and one for the rear of every rover; the autopilots only turn set-points into speed targets.
+Each rover streams HEARTBEAT (1 Hz), ATTITUDE, LOCAL_POSITION_NED and DISTANCE_SENSOR (front:
+orientation 0, rear: ``rear_orientation``) at the rates the node asks for and the autopilot
+grants (the stock 1 Hz until then), keeping each stream's phase.
+
+With ``v2v`` it also plays the platoon's shared radio: a node's V2V state
+(``protocol.V2V_MESSAGE``) is routed unchanged to every other rover's link, as ArduPilot's
+MAVLink routing forwards a broadcast, and the leader's own state is broadcast every step from
+system id ``sysid_base + N``. ``--csv`` writes the true states in the run-file layout.
 
 Clocks:
 
@@ -17,8 +25,9 @@ Clocks:
   integrates step k only when every attached rover has answered (or ``lockstep_timeout`` s of
   wall time passed). The run is then as fast as the computers allow and independent of load.
 
-The leader stands still until every rover has been armed in GUIDED for ``leader_delay`` s (the
-nodes learn of it from the next 1 Hz heartbeat and engage), then starts its profile.
+The leader stands still until every rover has been armed in GUIDED (PX4: OFFBOARD) for
+``leader_delay`` s (the nodes learn of it from the next 1 Hz heartbeat and engage), then starts
+its profile.
 """
 
 from __future__ import annotations
