@@ -15,6 +15,10 @@ from bridges.can.codec import (
     NodeState,
     PlantSync,
     Speed,
+    V2VLeader,
+    V2VLeaderRx,
+    V2VState,
+    V2VStateRx,
 )
 from ppc_embedded import Status
 
@@ -30,7 +34,7 @@ def write_capture(path, frames, garbage=0):
     for k in range(garbage):
         writer.on_message_received(
             can.Message(
-                arbitration_id=0x081, data=b"\xff" * 8, is_extended_id=False, timestamp=2000.0 + k
+                arbitration_id=0x101, data=b"\xff" * 8, is_extended_id=True, timestamp=2000.0 + k
             )
         )
     writer.stop()
@@ -40,9 +44,16 @@ def run(path, *extra):
     return decode_capture.main([str(path), *extra])
 
 
-def platoon_frames(flags):
+def platoon_frames(flags, v2v=True):
     frames = []
     for tick in range(20):
+        if v2v:
+            frames += [
+                V2VStateRx(150, 30.0, 0.1, tick * 10),
+                V2VLeaderRx(150, 30.0, 0.1, tick * 10, 149),
+                V2VState(150, 30.0, 0.1, tick * 10),
+                V2VLeader(150, 30.0, 0.1, tick * 10, 150),
+            ]
         frames += [
             PlantSync(tick, True),
             FrontRange(1, 0.2),
@@ -74,3 +85,18 @@ def test_missing_frame_type_and_too_much_garbage_fail(tmp_path, capsys):
     assert run(path) == 1
     err = capsys.readouterr().err
     assert "no valid FrontRange" in err and "rejected" in err
+
+
+def test_v2v_frames_and_flag_are_required_with_expect_v2v(tmp_path, capsys):
+    """29-bit identifiers through candump's log format; --expect-v2v needs the four V2V frames
+    and a V2V_LOST status."""
+    lost = int(Status.V2V_LOST)
+    path = tmp_path / "v2v.log"
+    write_capture(path, platoon_frames(lost))
+    assert " 00000696#" in path.read_text()  # V2VLeaderRx of node 150, extended id
+    assert run(path, "--expect-v2v") == 0
+    write_capture(path, platoon_frames(0))
+    assert run(path, "--expect-v2v") == 1
+    write_capture(path, platoon_frames(lost, v2v=False))
+    assert run(path) == 0 and run(path, "--expect-v2v") == 1
+    assert "no valid V2VState" in capsys.readouterr().err
