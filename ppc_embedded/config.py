@@ -65,9 +65,11 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "leader_accel": 0.0,  # a_0 gain: kg on u (dynamic) or s on v_d (kinematic)
         "predecessor_accel": 0.0,  # a_{i-1} gain, same units
         "timeout": 0.5,  # s: older V2V information is lost -> fallback, flag V2V_LOST
-        "extrapolate": True,  # received speeds brought to now: v + a * age
-        "fallback": "range_rate",  # range_rate | none: what replaces a lost predecessor speed
+        "extrapolate": True,  # the leader's speed brought to now: v_0 + a_0 * age
+        "fallback": "hold",  # hold | range_rate | none: the degraded mode, see Cooperation
+        "fallback_kp": 20.0,  # hold: kp of the wide funnel (rho = 1) while degraded
         "range_rate_filter": 0.05,  # s, low-pass time constant of the range rate
+        "fallback_filter": 1.0,  # s, low-pass of the fallback's predecessor speed estimate
         "max_accel": 20.0,  # m/s^2: larger received |a| is rejected (counts 0)
     },
 }
@@ -397,7 +399,7 @@ class _Parser:
                 out[key] = value
             elif key == "fallback":
                 out[key] = self.choice(value, where, FALLBACKS)
-            elif key in ("timeout", "max_accel"):
+            elif key in ("timeout", "max_accel", "fallback_kp"):
                 out[key] = self.number(value, where, gt=0)
             else:
                 out[key] = self.number(value, where, ge=0)

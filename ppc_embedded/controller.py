@@ -31,9 +31,9 @@ from dataclasses import dataclass
 from ppc_embedded.law import (
     cooperative_feedforward,
     extrapolated_speed,
-    filtered_rate,
     funnel_margin,
     funnel_term,
+    low_pass,
     modulated_error,
     performance,
     position_decay_floor,
@@ -43,7 +43,7 @@ __all__ = ["Cooperation", "Funnel", "Status", "VehicleController", "VelocityFunn
 
 ARCHITECTURES = ("pf", "bd")
 MODES = ("dynamic", "kinematic")
-FALLBACKS = ("range_rate", "none")
+FALLBACKS = ("hold", "range_rate", "none")
 
 
 class Status(enum.IntFlag):
@@ -153,12 +153,26 @@ class Cooperation:
     ``v_d = leader_speed * v_0 + predecessor_speed * v_{i-1} + (paper's v_d)`` and
     ``output += leader_accel * a_0 + predecessor_accel * a_{i-1}`` (accel gains in kg on the force
     in dynamic mode, in s on v_d in kinematic mode): leader + predecessor feed-forward as in
-    PATH CACC (Rajamani et al.), predecessor only as in Ploeg et al.'s CACC. Received speeds are
-    brought to now with their acceleration (``extrapolate``). Information older than ``timeout``
-    is lost: a lost leader speed is replaced by the predecessor's (V2V), a lost predecessor speed
-    by ``fallback``: ``range_rate`` (own speed + low-pass range rate, time constant
-    ``range_rate_filter``; in kinematic mode the last v_d stands in for an unmeasured speed) or
-    ``none`` (0); lost accelerations count 0.
+    PATH CACC (Rajamani et al.), predecessor only as in Ploeg et al.'s CACC. The leader's speed
+    is brought to now with its acceleration (``extrapolate``); the predecessor's is used as
+    received (its measured acceleration carries its disturbance response: extrapolating with it
+    fed one vehicle's oscillation into the next, measured in the design study).
+
+    Information older than ``timeout`` is lost; then ``fallback``:
+
+    * ``hold`` (degraded mode with a wider funnel): the speed feed-forward holds its last value,
+      the acceleration feed-forward is 0, and the position funnel widens to the whole band
+      ``(Delta_col, Delta_con)`` (``rho = 1``, constant) with gain ``fallback_kp``. With a common
+      reference instead of the predecessor's speed the gap errors follow each other through
+      first-order lags (no string amplification), and the funnel keeps every gap inside the
+      band. When the information returns the funnels re-engage (``rho`` restarts at 1).
+    * ``range_rate``: a lost leader speed is replaced by the predecessor's (V2V), a lost
+      predecessor speed by own speed + range rate (low-passed with ``range_rate_filter``, then
+      with ``fallback_filter`` from the last value used); in kinematic mode without a speed
+      input the estimate is held. Predecessor-only following: string-unstable for long strings.
+    * ``none``: the lost terms count 0.
+
+    Lost accelerations count 0.
     """
 
     leader_speed: float = 0.0
@@ -167,8 +181,10 @@ class Cooperation:
     predecessor_accel: float = 0.0
     timeout: float = 0.5
     extrapolate: bool = True
-    fallback: str = "range_rate"
+    fallback: str = "hold"
+    fallback_kp: float = 20.0
     range_rate_filter: float = 0.05
+    fallback_filter: float = 1.0
     max_accel: float = 20.0
 
     def __post_init__(self) -> None:
@@ -187,11 +203,14 @@ class Cooperation:
             value = getattr(self, name)
             _require(math.isfinite(value) and value >= 0.0, f"{name} must be >= 0, got {value!r}")
         _finite_positive("timeout", self.timeout)
+        _finite_positive("fallback_kp", self.fallback_kp)
         _require(self.fallback in FALLBACKS, f"fallback must be one of {FALLBACKS}")
-        _require(
-            math.isfinite(self.range_rate_filter) and self.range_rate_filter >= 0.0,
-            f"range_rate_filter must be finite and >= 0, got {self.range_rate_filter!r}",
-        )
+        for name in ("range_rate_filter", "fallback_filter"):
+            value = getattr(self, name)
+            _require(
+                math.isfinite(value) and value >= 0.0,
+                f"{name} must be finite and >= 0, got {value!r}",
+            )
         _finite_positive("max_accel", self.max_accel)
 
     @property
@@ -264,6 +283,9 @@ class VehicleController:
         "_v2v_timeout",
         "_extrapolate",
         "_range_rate_tau",
+        "_fallback_tau",
+        "_hold_fallback",
+        "_fallback_kp",
         "_range_rate_fallback",
         "_max_accel",
         "_needs_leader",
@@ -291,6 +313,7 @@ class VehicleController:
         "_rate_gap",
         "_rate_t",
         "v2v_rejected",
+        "_degraded",
         # last tick, for introspection
         "e_p",
         "rho_p",
@@ -396,6 +419,9 @@ class VehicleController:
         self._v2v_timeout = co.timeout
         self._extrapolate = 1.0 if co.extrapolate else 0.0
         self._range_rate_tau = co.range_rate_filter
+        self._fallback_tau = co.fallback_filter
+        self._hold_fallback = co.fallback == "hold"
+        self._fallback_kp = co.fallback_kp
         self._range_rate_fallback = co.fallback == "range_rate"
         self._max_accel = co.max_accel
         self._needs_leader = co.needs_leader
@@ -423,6 +449,7 @@ class VehicleController:
         self._rate_gap = math.nan
         self._rate_t = -math.inf
         self.v2v_rejected = 0
+        self._degraded = False
         self.v_ff = self.a_ff = 0.0
 
     @property
@@ -562,8 +589,17 @@ class VehicleController:
             if not self._engaged:
                 self._engaged = True
                 self._t0 = t
+            degraded = False
+            if self._cooperative:
+                lost = self._feedforward(t, front_gap, fresh_gap, speed)
+                flags |= lost
+                if self._hold_fallback:
+                    degraded = lost != 0
+                    if self._degraded and not degraded:  # recovered: the funnels re-engage
+                        self._t0 = t
+                    self._degraded = degraded
             tau = t - self._t0
-            rho = performance(tau, 1.0, self._front_floor, self._front_decay)
+            rho = 1.0 if degraded else performance(tau, 1.0, self._front_floor, self._front_decay)
             e_p = front_gap - self._front_desired
             xi = e_p / rho
             if xi >= self._xi_front_max:
@@ -578,7 +614,7 @@ class VehicleController:
             self.xi_p = xi
             if self._bidirectional:
                 # row i of S^T: minus the follower's term, eq. (v_d_bidirectional)
-                rho = performance(tau, 1.0, self._rear_floor, self._rear_decay)
+                rho = 1.0 if degraded else performance(tau, 1.0, self._rear_floor, self._rear_decay)
                 e_p = rear_gap - self._rear_desired
                 xi = e_p / rho
                 if xi >= self._xi_rear_max:
@@ -591,10 +627,10 @@ class VehicleController:
                 self.e_rear = e_p
                 self.rho_rear = rho
                 self.xi_rear = xi
-            output *= self.kp
             if self._cooperative:
-                flags |= self._feedforward(t, front_gap, fresh_gap, speed)
-                output += self.v_ff
+                output = output * (self._fallback_kp if degraded else self.kp) + self.v_ff
+            else:
+                output *= self.kp
             self.v_d = output
             if not self._kinematic:  # velocity stage, eqs. (ksi_v)-(u)
                 e_v = speed - output
@@ -641,11 +677,15 @@ class VehicleController:
 
         Updates the range-rate estimate on each fresh gap sample (the fallback's input).
         """
+        dt = t - self._last_t
         if fresh_gap:
-            dt = t - self._rate_t
-            if dt > 0.0 and self._rate_gap == self._rate_gap:
-                self._range_rate = filtered_rate(
-                    self._range_rate, front_gap - self._rate_gap, dt, self._range_rate_tau
+            gap_dt = t - self._rate_t
+            if gap_dt > 0.0 and self._rate_gap == self._rate_gap:
+                self._range_rate = low_pass(
+                    self._range_rate,
+                    (front_gap - self._rate_gap) / gap_dt,
+                    gap_dt,
+                    self._range_rate_tau,
                 )
             self._rate_gap = front_gap
             self._rate_t = t
@@ -653,26 +693,25 @@ class VehicleController:
         timeout = self._v2v_timeout
         age = t - self._predecessor_stamp
         if age <= timeout:
-            predecessor = extrapolated_speed(
-                self._predecessor_speed,
-                self._predecessor_accel,
-                age if age > 0.0 else 0.0,
-                self._extrapolate,
-            )
+            predecessor = self._predecessor_speed
             predecessor_accel = self._predecessor_accel
         else:
             if self._needs_predecessor:
                 flags = _V2V_LOST
             predecessor_accel = 0.0
+            predecessor = self._predecessor_estimate
             if self._range_rate_fallback:
-                if not self._kinematic:
-                    predecessor = speed + self._range_rate
-                else:  # the speed input is optional in kinematic mode: else hold the estimate
+                if self._kinematic:  # the speed input is optional: without it, hold
                     try:
                         valid = -self.max_speed <= speed <= self.max_speed
                     except TypeError:
                         valid = False
-                    predecessor = speed + self._range_rate if valid else self._predecessor_estimate
+                else:
+                    valid = True
+                if valid and dt < _INF:
+                    predecessor = low_pass(
+                        predecessor, speed + self._range_rate, dt, self._fallback_tau
+                    )
             else:
                 predecessor = 0.0
         self._predecessor_estimate = predecessor
@@ -687,6 +726,9 @@ class VehicleController:
                 flags = _V2V_LOST
             leader = predecessor
             leader_accel = 0.0
+        if flags and self._hold_fallback:
+            self.a_ff = 0.0  # v_ff holds its last value
+            return flags
         self.v_ff = cooperative_feedforward(
             leader, predecessor, self._w_leader, self._w_predecessor
         )

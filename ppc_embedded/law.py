@@ -19,10 +19,10 @@ from typing import Any
 __all__ = [
     "cooperative_feedforward",
     "extrapolated_speed",
-    "filtered_rate",
     "funnel_bounds",
     "funnel_margin",
     "funnel_term",
+    "low_pass",
     "modulated_error",
     "performance",
     "position_decay_floor",
@@ -111,9 +111,6 @@ def cooperative_feedforward(
     return leader_gain * leader + predecessor_gain * predecessor
 
 
-def filtered_rate(previous_rate: Any, delta: Any, dt: Any, time_constant: Any) -> Any:
-    """First-order low-pass of ``delta / dt`` (a range rate from two gap samples).
-
-    ``r + dt / (tau + dt) * (delta / dt - r)``; with ``tau = 0`` the raw difference quotient.
-    """
-    return previous_rate + (delta - previous_rate * dt) / (time_constant + dt)
+def low_pass(previous: Any, value: Any, dt: Any, time_constant: Any) -> Any:
+    """One step of a first-order low-pass: ``y + dt / (tau + dt) * (x - y)``; tau = 0: x."""
+    return previous + (value - previous) * dt / (time_constant + dt)

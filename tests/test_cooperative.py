@@ -73,7 +73,14 @@ def test_accel_feedforward_on_the_force_in_dynamic_mode():
 
 
 def test_lost_leader_falls_back_to_predecessor_then_range_rate_and_recovers():
-    c = make("dynamic", leader_speed=1.0, timeout=0.5, range_rate_filter=0.0)
+    c = make(
+        "dynamic",
+        leader_speed=1.0,
+        timeout=0.5,
+        range_rate_filter=0.0,
+        fallback_filter=0.0,
+        fallback="range_rate",
+    )
     c.cooperate(0.0, leader_speed=10.0, predecessor_speed=9.0)
     c.step(0.0, 4.0, None, 9.0)
     assert c.v_ff == 10.0 and not c.status & LOST
@@ -90,6 +97,38 @@ def test_lost_leader_falls_back_to_predecessor_then_range_rate_and_recovers():
     assert not c.status & LOST and c.v_ff == pytest.approx(12.0)
 
 
+def test_fallback_starts_from_the_last_value_and_low_passes_the_estimate():
+    c = make(
+        "dynamic", predecessor_speed=1.0, timeout=0.05, fallback_filter=1.0, fallback="range_rate"
+    )
+    c.cooperate(0.0, predecessor_speed=10.0)
+    c.step(0.0, 4.0, None, 9.0)
+    c.step(0.1, 4.0, None, 9.0)  # lost: estimate 9 m/s (own speed, range rate 0), filtered
+    assert c.status & LOST
+    assert c.v_ff == pytest.approx(10.0 + (9.0 - 10.0) * 0.1 / 1.1, rel=1e-12)
+
+
+def test_hold_fallback_widens_the_funnel_holds_v_ff_and_re_engages_on_recovery():
+    c = make("dynamic", leader_speed=1.0, leader_accel=500.0, timeout=0.5, fallback_kp=5.0)
+    c.cooperate(0.0, leader_speed=10.0, leader_accel=1.0)
+    c.step(0.0, 4.0, None, 9.0)
+    c.step(0.4, 4.3, None, 9.0)
+    assert not c.status & LOST and c.v_ff == pytest.approx(10.4) and c.a_ff == 500.0
+    c.step(0.6, 4.3, None, 9.0)  # lost: v_ff held, no accel term, rho = 1, kp = fallback_kp
+    assert c.status & LOST
+    assert c.v_ff == pytest.approx(10.4) and c.a_ff == 0.0
+    assert c.rho_p == 1.0
+    assert c.v_d == pytest.approx(10.4 + 5.0 * funnel_term(0.3, 1.0, 3.8, 3.8), rel=1e-12)
+    c.step(20.0, 4.3, None, 9.0)  # still lost: the funnel does not shrink
+    assert c.rho_p == 1.0 and c.v_ff == pytest.approx(10.4)
+    c.cooperate(20.0, leader_speed=12.0)
+    c.step(20.0, 4.3, None, 9.0)  # back: nominal law, funnels re-engaged at t = 20
+    assert not c.status & LOST and c.v_ff == 12.0 and c.rho_p == 1.0
+    c.cooperate(30.0, leader_speed=12.0)
+    c.step(30.0, 4.3, None, 9.0)
+    assert c.rho_p == pytest.approx(FRONT.rho(10.0), rel=1e-12)
+
+
 def test_fallback_none_drops_the_feedforward():
     c = make("dynamic", leader_speed=1.0, fallback="none")
     c.step(0.0, 4.0, None, 5.0)  # never received
@@ -104,7 +143,7 @@ def test_unneeded_information_is_not_flagged():
 
 
 def test_kinematic_range_rate_fallback_holds_without_a_speed_input():
-    c = make(predecessor_speed=1.0, timeout=0.1)
+    c = make(predecessor_speed=1.0, timeout=0.1, fallback_filter=0.0, fallback="range_rate")
     c.cooperate(0.0, predecessor_speed=2.0)
     c.step(0.0, 4.0, None, None)
     c.step(0.5, 4.0, None, None)
@@ -209,11 +248,13 @@ def test_section_errors_name_key_and_reason(paper_pf, values, key, reason):
 # --- batch path -------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("fallback", ["hold", "range_rate"])
 @pytest.mark.parametrize("mode", ["dynamic", "kinematic"])
 @pytest.mark.parametrize("architecture", ["pf", "bd"])
-def test_batch_equals_vehicle_controllers_with_v2v(paper_pf, mode, architecture):
+def test_batch_equals_vehicle_controllers_with_v2v(paper_pf, mode, architecture, fallback):
     config = with_cooperative(
         paper_pf.replace(mode=mode, architecture=architecture),
+        fallback=fallback,
         leader_speed=0.6,
         predecessor_speed=0.4,
         leader_accel=300.0,

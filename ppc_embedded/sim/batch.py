@@ -19,8 +19,8 @@ from ppc_embedded.controller import Status
 from ppc_embedded.law import (
     cooperative_feedforward,
     extrapolated_speed,
-    filtered_rate,
     funnel_term,
+    low_pass,
     performance,
 )
 
@@ -80,6 +80,9 @@ class BatchController:
         self.predecessor_accel = np.zeros(n)
         self.predecessor_stamp = np.full(n, -np.inf)
         self.range_rate = np.zeros(n)
+        self.predecessor_estimate = np.zeros(n)
+        self.t0 = np.zeros(n)  # engagement time per vehicle (re-engaged after a degraded spell)
+        self.degraded = np.zeros(n, dtype=bool)
         self.rate_gap: np.ndarray | None = None
         self.v_ff = np.zeros(n)
         self.a_ff = np.zeros(n)
@@ -123,46 +126,54 @@ class BatchController:
         co = self.cooperation
         dt = t - self.last_t
         if self.rate_gap is not None and dt > 0:
-            self.range_rate = filtered_rate(
-                self.range_rate, gaps - self.rate_gap, dt, co.range_rate_filter
+            self.range_rate = low_pass(
+                self.range_rate, (gaps - self.rate_gap) / dt, dt, co.range_rate_filter
             )
         self.rate_gap = np.array(gaps, dtype=float)
         extrapolate = 1.0 if co.extrapolate else 0.0
-        age = t - self.predecessor_stamp
-        fresh = age <= co.timeout
-        estimate = speeds + self.range_rate if co.fallback == "range_rate" else 0.0 * speeds
-        predecessor = np.where(
-            fresh,
-            extrapolated_speed(
-                self.predecessor_speed, self.predecessor_accel, np.maximum(age, 0.0), extrapolate
-            ),
-            estimate,
-        )
+        fresh = t - self.predecessor_stamp <= co.timeout
+        if co.fallback == "none":
+            estimate = np.zeros(self.n)
+        elif dt < np.inf:
+            estimate = low_pass(
+                self.predecessor_estimate, speeds + self.range_rate, dt, co.fallback_filter
+            )
+        else:
+            estimate = self.predecessor_estimate
+        predecessor = np.where(fresh, self.predecessor_speed, estimate)
         predecessor_accel = np.where(fresh, self.predecessor_accel, 0.0)
+        self.predecessor_estimate = predecessor
         lost = ~fresh if co.needs_predecessor else np.zeros(self.n, dtype=bool)
         age = t - self.leader_stamp
         fresh = age <= co.timeout
+        age = np.clip(age, 0.0, co.timeout)
         leader = np.where(
             fresh,
-            extrapolated_speed(
-                self.leader_speed, self.leader_accel, np.maximum(age, 0.0), extrapolate
-            ),
+            extrapolated_speed(self.leader_speed, self.leader_accel, age, extrapolate),
             predecessor,
         )
         leader_accel = np.where(fresh, self.leader_accel, 0.0)
         if co.needs_leader:
             lost = lost | ~fresh
-        self.v_ff = cooperative_feedforward(
-            leader, predecessor, co.leader_speed, co.predecessor_speed
-        )
-        self.a_ff = cooperative_feedforward(
+        v_ff = cooperative_feedforward(leader, predecessor, co.leader_speed, co.predecessor_speed)
+        a_ff = cooperative_feedforward(
             leader_accel, predecessor_accel, co.leader_accel, co.predecessor_accel
         )
+        if co.fallback == "hold":  # v_ff holds its last value, no acceleration term
+            v_ff = np.where(lost, self.v_ff, v_ff)
+            a_ff = np.where(lost, 0.0, a_ff)
+        self.v_ff, self.a_ff = v_ff, a_ff
         return lost * V2V_LOST
 
-    def position_terms(self, t: float, gaps: np.ndarray):
-        """Per-vehicle ``rho^-1 r eps`` of the gaps, with clamping; returns (term, e, rho, hit)."""
+    def position_terms(self, t, gaps: np.ndarray, wide=None):
+        """Per-vehicle ``rho^-1 r eps`` of the gaps, with clamping; returns (term, e, rho, hit).
+
+        ``t``: time since engagement (scalar or per vehicle); ``wide``: vehicles whose funnel
+        is widened to ``rho = 1`` (the degraded mode of ``Cooperation.fallback = hold``).
+        """
         rho = performance(t, 1.0, self.floor, self.decay, xp=np)
+        if wide is not None:
+            rho = np.where(wide, 1.0, rho)
         e_p = gaps - self.desired
         raw = e_p / rho
         xi = np.minimum(np.maximum(raw, self.xi_min), self.xi_max)
@@ -178,19 +189,31 @@ class BatchController:
         last vehicle and under PF). ``rear_gaps=None`` means each rear gap equals the follower's
         front gap (one ideal sensor per gap), so follower i+1's front term is reused.
         """
-        term, e_p, rho_p, violated = self.position_terms(t, front_gaps)
+        co = self.cooperation
+        tau, kp, wide, cooperative = t, self.kp, None, 0
+        if co is not None:
+            cooperative = self.feedforward(t, front_gaps, speeds)
+            if co.fallback == "hold":
+                wide = cooperative != 0
+                self.t0[self.degraded & ~wide] = t  # recovered: the funnels re-engage
+                self.degraded = wide
+                tau = t - self.t0
+                kp = np.where(wide, co.fallback_kp, self.kp)
+        term, e_p, rho_p, violated = self.position_terms(tau, front_gaps, wide)
         if self.bidirectional:
             # row i of S^T: minus follower i+1's term, evaluated with i+1's funnel
-            if rear_gaps is None:
+            if rear_gaps is None and wide is None:
                 rear_term, rear_hit = term, violated
             else:
-                rear_term, _, _, rear_hit = self.position_terms(t, _shift_in(rear_gaps))
+                rear = front_gaps if rear_gaps is None else _shift_in(rear_gaps)
+                own_wide = None if wide is None else _shift_in(wide)
+                rear_term, _, _, rear_hit = self.position_terms(
+                    _shift_in(np.broadcast_to(tau, (self.n,))), rear, own_wide
+                )
             term = term - _shift_out(rear_term)
             violated = violated | _shift_out(rear_hit)
-        v_d = self.kp * term
-        cooperative = 0
-        if self.cooperation is not None:
-            cooperative = self.feedforward(t, front_gaps, speeds)
+        v_d = kp * term
+        if co is not None:
             v_d = v_d + self.v_ff
         self.e_p, self.rho_p, self.v_d = e_p, rho_p, v_d
         if self.kinematic:
@@ -200,7 +223,7 @@ class BatchController:
             e_v = speeds - v_d
             if self.rho_v0 is None:
                 self.rho_v0 = vf.a * np.abs(e_v) + vf.b + vf.c
-            rho_v = performance(t, self.rho_v0, vf.c, vf.decay, xp=np)
+            rho_v = performance(tau, self.rho_v0, vf.c, vf.decay, xp=np)
             raw = e_v / rho_v
             xi_v = np.minimum(np.maximum(raw, -self.xi_v_max), self.xi_v_max)
             violated = violated | (raw >= self.xi_v_max) | (raw <= -self.xi_v_max)
