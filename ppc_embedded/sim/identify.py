@@ -1,0 +1,423 @@
+"""``ppc identify LOG``: fit a kinematic vehicle's ``simulation.vehicle`` speed response to a log.
+
+The log holds the speed set-points sent and the speeds measured:
+
+* a CSV of ``t, command, speed`` columns (``--columns``, default ``t,cmd_vx,vx_body`` as in
+  ``ardupilot-rover-sitl-speed-steps.csv``); a CSV without those columns is read as the MAVLink
+  node's ``--csv``: the run-file layout (``u{i}``, ``v{i}`` of the node's vehicle ``i``) or the
+  older ``t, state, front, rear, speed, command, ...`` layout;
+* a MAVLink telemetry log (``.tlog``, read with pymavlink): ``SET_POSITION_TARGET_LOCAL_NED``
+  ``vx`` is the command (body frames; a local-frame set-point is projected on the heading), the
+  speed is ``LOCAL_POSITION_NED`` ``(vx, vy)`` projected on ``ATTITUDE`` yaw.
+
+The fit (:func:`identify`): the log is resampled on a uniform grid (``--step``, default the
+median sample period; the command held, the speed interpolated); every candidate model is
+simulated on the recorded command by the plant's own :func:`~ppc_embedded.sim.models.
+speed_response` and scored by the RMS of its speed error. The dead time is searched on the
+grid's multiples up to ``--max-dead-time``, the continuous parameters by differential evolution
+(scipy, a whole population simulated at once) and polished by least squares. Three structures
+compete: first order (``motor_lag``), second order (``natural_frequency``, ``damping``,
+``lead_time``) and second order stopping at a zero set-point, each with ``max_accel`` and
+``max_decel``; the smallest residual wins (a simpler structure within 10% of it wins
+instead). Output: the ``simulation.vehicle`` YAML with every
+structure's residual as comments (``--out``, else stdout) and a PNG of measured vs model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ppc_embedded.config import ConfigError
+from ppc_embedded.sim.models import speed_response
+from ppc_embedded.sim.scenario import VehicleSpec
+
+__all__ = [
+    "STRUCTURES",
+    "Fit",
+    "Recording",
+    "add_arguments",
+    "identify",
+    "read_csv",
+    "read_recording",
+    "read_tlog",
+    "run",
+    "vehicle_yaml",
+]
+
+FREE_SPEED = 1e6  # m/s: |v| limit during the fit (not identifiable from the log)
+STRUCTURES = ("first", "second", "second-stop")  # simplest first
+SIMPLER = 1.1  # a simpler structure wins unless a richer one cuts the RMS by more than 10%
+# bounds of the continuous parameters per structure
+BOUNDS = {
+    "first": {"motor_lag": (0.01, 5.0)},
+    "second": {"natural_frequency": (0.2, 30.0), "damping": (0.05, 3.0), "lead_time": (0.0, 5.0)},
+}
+# the limits are fitted as their inverses [s^2/m], so that 0 (unlimited) is reachable
+LIMITS = {"max_accel": (0.0, 20.0), "max_decel": (0.0, 20.0)}
+
+
+@dataclass(frozen=True)
+class Recording:
+    t: np.ndarray  # s
+    command: np.ndarray  # m/s, the set-point in force from t[k]
+    speed: np.ndarray  # m/s, measured at t[k]
+    source: str
+
+    def resampled(self, step: float) -> Recording:
+        """On a uniform grid of ``step`` s from t[0]: command held, speed interpolated."""
+        t = np.arange(self.t[0], self.t[-1] + 1e-9, step)
+        held = np.searchsorted(self.t, t + 1e-9, side="right") - 1
+        return Recording(t, self.command[held], np.interp(t, self.t, self.speed), self.source)
+
+
+@dataclass(frozen=True)
+class Fit:
+    structure: str
+    vehicle: VehicleSpec
+    rms: float  # m/s, on the resampled log
+    step: float  # s, the resampling grid
+
+    def parameters(self) -> dict[str, float | str | bool | None]:
+        """The ``simulation.vehicle`` keys of this fit (``None``: unlimited, i.e. a limit that
+        slews the log's largest command step within one grid step)."""
+        v = self.vehicle
+        found: dict[str, float | str | bool | None] = {"dead_time": round(v.dead_time, 6)}
+        if v.response == "first":
+            found["motor_lag"] = float(v.motor_lag)
+        else:
+            found["response"] = "second"
+            for key in ("natural_frequency", "damping", "lead_time"):
+                found[key] = float(getattr(v, key))
+        for key in LIMITS:
+            value = float(getattr(v, key))
+            found[key] = None if math.isinf(value) else value
+        if v.stop_at_zero:
+            found["stop_at_zero"] = True
+        return found
+
+
+def _finite_rows(t, command, speed, source: str) -> Recording:
+    t, command, speed = (np.asarray(x, dtype=float) for x in (t, command, speed))
+    keep = np.isfinite(t) & np.isfinite(command) & np.isfinite(speed)
+    t, command, speed = t[keep], command[keep], speed[keep]
+    if len(t) < 10:
+        raise ConfigError(f"{source}: fewer than 10 samples with a command and a speed")
+    if np.any(np.diff(t) <= 0):
+        raise ConfigError(f"{source}: times must be strictly increasing")
+    return Recording(t - t[0], command, speed, source)
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text) if text.strip() else math.nan
+    except ValueError:
+        return math.nan
+
+
+def read_csv(
+    path: str | Path,
+    columns: tuple[str, str, str] = ("t", "cmd_vx", "vx_body"),
+    *,
+    vehicle: int | None = None,
+) -> Recording:
+    """A ``t, command, speed`` CSV, or the MAVLink node's ``--csv`` (module doc)."""
+    source = str(path)
+    try:
+        with open(path, newline="", encoding="utf-8") as file:
+            rows = list(csv.reader(file))
+    except OSError as exc:
+        raise ConfigError(f"{source}: cannot read: {exc.strerror or exc}") from exc
+    if not rows:
+        raise ConfigError(f"{source}: empty")
+    header = [name.strip() for name in rows[0]]
+    if not set(columns) <= set(header):
+        columns = _node_columns(header, rows[1:], vehicle, source, columns)
+    index = [header.index(name) for name in columns]
+    values = np.array(
+        [[_number(row[k]) if k < len(row) else math.nan for k in index] for row in rows[1:]]
+    ).reshape(-1, 3)
+    return _finite_rows(values[:, 0], values[:, 1], values[:, 2], source)
+
+
+def _node_columns(header, rows, vehicle, source, wanted) -> tuple[str, str, str]:
+    if {"t", "command", "speed"} <= set(header):
+        return ("t", "command", "speed")
+    commands = [name for name in header if name.startswith("u") and name[1:].isdigit()]
+    if vehicle is None:  # the node's run file: the one vehicle whose commands were recorded
+        k = {name: header.index(name) for name in commands}
+        used = [n for n in commands if any(math.isfinite(_number(r[k[n]])) for r in rows)]
+        if len(used) == 1:
+            vehicle = int(used[0][1:])
+    if vehicle is not None and {f"u{vehicle}", f"v{vehicle}", "t"} <= set(header):
+        return ("t", f"u{vehicle}", f"v{vehicle}")
+    raise ConfigError(
+        f"{source}: no columns {', '.join(wanted)} (--columns), and not a node --csv "
+        "(t, command, speed or one vehicle's u{i}, v{i}; --vehicle)"
+    )
+
+
+def read_tlog(path: str | Path) -> Recording:
+    """A MAVLink telemetry log: set-point vx as the command, the heading speed as the speed."""
+    try:
+        from pymavlink import mavutil
+    except ImportError as exc:
+        raise ConfigError(
+            f"reading a .tlog needs pymavlink ({exc}): pip install pymavlink"
+        ) from None
+    source = str(path)
+    if not Path(path).is_file():
+        raise ConfigError(f"{source}: no such file")
+    body_frames = {
+        mavutil.mavlink.MAV_FRAME_BODY_NED,
+        mavutil.mavlink.MAV_FRAME_BODY_OFFSET_NED,
+        getattr(mavutil.mavlink, "MAV_FRAME_BODY_FRD", -1),
+    }
+    log = mavutil.mavlink_connection(source, dialect="ardupilotmega")
+    types = ["SET_POSITION_TARGET_LOCAL_NED", "LOCAL_POSITION_NED", "ATTITUDE"]
+    yaw, command, started = math.nan, 0.0, None
+    t, commands, speeds = [], [], []
+    try:
+        while (msg := log.recv_match(type=types)) is not None:
+            kind, stamp = msg.get_type(), float(getattr(msg, "_timestamp", math.nan))
+            if kind == "ATTITUDE":
+                yaw = msg.yaw
+            elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+                if msg.coordinate_frame in body_frames:
+                    command = msg.vx
+                else:
+                    command = msg.vx * math.cos(yaw) + msg.vy * math.sin(yaw)
+                started = stamp if started is None else started
+            elif started is not None and math.isfinite(yaw):
+                t.append(stamp)
+                commands.append(command)
+                speeds.append(msg.vx * math.cos(yaw) + msg.vy * math.sin(yaw))
+    finally:
+        log.close()
+    return _finite_rows(t, commands, speeds, source)
+
+
+def read_recording(path: str | Path, columns=("t", "cmd_vx", "vx_body"), vehicle=None):
+    if str(path).endswith(".tlog"):
+        return read_tlog(path)
+    return read_csv(path, tuple(columns), vehicle=vehicle)
+
+
+def _vehicle(structure: str, dead_time: float, values: dict) -> VehicleSpec:
+    with np.errstate(divide="ignore"):
+        limits = {key: 1.0 / np.asarray(values[key], dtype=float) for key in LIMITS}
+    values = {
+        **values,
+        **{key: limit if limit.ndim else float(limit) for key, limit in limits.items()},
+    }
+    return VehicleSpec(
+        dead_time=dead_time,
+        max_speed=FREE_SPEED,
+        response="first" if structure == "first" else "second",
+        stop_at_zero=structure == "second-stop",
+        **values,
+    )
+
+
+def _fit_structure(
+    rec: Recording, structure: str, step: float, max_delay_steps: int, generations: int, seed: int
+) -> Fit:
+    """Dead time (grid of ``step`` multiples, a shift of the command) and the continuous
+    parameters at once: differential evolution over the population, then least squares."""
+    from scipy.optimize import differential_evolution, least_squares
+
+    names = {**BOUNDS["first" if structure == "first" else "second"], **LIMITS}
+    keys = list(names)
+    n = len(rec.t)
+    shifted = np.stack(
+        [np.concatenate([np.zeros(d), rec.command[: n - d]]) for d in range(max_delay_steps + 1)]
+    )
+
+    def speeds(x: np.ndarray) -> np.ndarray:  # x: (1 + len(keys), M) -> (n, M)
+        delays = np.rint(x[0]).astype(int)
+        values = {k: x[1 + j] for j, k in enumerate(keys)}
+        return speed_response(_vehicle(structure, 0.0, values), rec.t, shifted[delays].T)
+
+    grid = np.arange(max_delay_steps + 1)
+
+    def rms_per_delay(x: np.ndarray) -> np.ndarray:  # x: (len(keys), M) -> (delays, M)
+        m = x.shape[1]
+        every = np.vstack([np.repeat(grid, m), np.tile(x, len(grid))])
+        with np.errstate(all="ignore"):  # a candidate too fast for the grid diverges: inf
+            error = speeds(every) - rec.speed[:, None]
+            rms = np.sqrt(np.mean(error**2, axis=0)).reshape(len(grid), m)
+        return np.where(np.isfinite(rms), rms, np.inf)
+
+    def cost(x: np.ndarray) -> np.ndarray:  # the best dead time of the grid for each candidate
+        return rms_per_delay(x.reshape(len(keys), -1)).min(axis=0)
+
+    rng = np.random.default_rng(seed)
+    low, high = (np.array([names[k][i] for k in keys]) for i in (0, 1))
+    population = low + (high - low) * rng.random((8 * len(keys), len(keys)))
+    for j, key in enumerate(keys):  # a third of the candidates without each limit
+        if key in LIMITS:
+            population[rng.random(len(population)) < 1 / 3, j] = 0.0
+    found = differential_evolution(
+        cost,
+        [names[k] for k in keys],
+        init=population,
+        vectorized=True,
+        updating="deferred",
+        maxiter=generations,
+        seed=seed,
+        polish=False,
+        tol=1e-7,
+    )
+    start = np.clip(found.x, low, high)
+
+    def polish(delay: int, start: np.ndarray):
+        def columns(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # p and its neighbours
+            h = 1e-6 * np.maximum(1.0, np.abs(p))
+            h = np.where(p + h > high, -h, h)
+            x = np.column_stack([p] + [p + h[j] * np.eye(len(p))[j] for j in range(len(p))])
+            return speeds(np.vstack([np.full(x.shape[1], delay), x])), h
+
+        def jacobian(p):
+            v, h = columns(p)
+            return (v[:, 1:] - v[:, [0]]) / h
+
+        result = least_squares(
+            lambda p: columns(p)[0][:, 0] - rec.speed,
+            start,
+            jac=jacobian,
+            bounds=(low, high),
+            max_nfev=30,
+        )
+        return float(np.sqrt(np.mean(result.fun**2))), delay, result.x
+
+    # the grid around the population's dead time, each polished by least squares
+    best = int(np.argmin(rms_per_delay(start[:, None])[:, 0]))
+    rms, delay, x = min(
+        polish(d, start) for d in range(max(0, best - 1), min(best + 1, max_delay_steps) + 1)
+    )
+    vehicle = _vehicle(structure, delay * step, {k: float(x[j]) for j, k in enumerate(keys)})
+    fastest = np.abs(np.diff(rec.command)).max() / step  # a limit above: slews within a step
+    for key in LIMITS:
+        if getattr(vehicle, key) > fastest:
+            vehicle = dataclasses.replace(vehicle, **{key: math.inf})
+    return Fit(structure, vehicle, rms, step)
+
+
+def identify(
+    recording: Recording,
+    *,
+    structures: tuple[str, ...] = STRUCTURES,
+    step: float | None = None,
+    max_dead_time: float = 0.6,
+    generations: int = 60,
+    seed: int = 1,
+) -> list[Fit]:
+    """Fit every structure (module doc); the chosen one first, then by residual."""
+    if step is None:
+        step = float(np.median(np.diff(recording.t)))
+    if not (math.isfinite(step) and step > 0):
+        raise ConfigError(f"--step must be > 0, got {step!r}")
+    unknown = sorted(set(structures) - set(STRUCTURES))
+    if unknown:
+        raise ConfigError(f"unknown structure {unknown[0]!r} (allowed: {', '.join(STRUCTURES)})")
+    rec = recording.resampled(step)
+    delays = max(0, math.floor(max_dead_time / step + 1e-9))
+    fits = [_fit_structure(rec, s, step, delays, generations, seed) for s in structures]
+    fits.sort(key=lambda fit: fit.rms)
+    simplest = min(
+        (fit for fit in fits if fit.rms <= SIMPLER * fits[0].rms),
+        key=lambda fit: STRUCTURES.index(fit.structure),
+    )
+    return [simplest] + [fit for fit in fits if fit is not simplest]
+
+
+def vehicle_yaml(fits: list[Fit], recording: Recording, max_speed: float | None = None) -> str:
+    """The ``simulation.vehicle`` section of the best fit, every residual as a comment."""
+    import yaml
+
+    best = fits[0]
+    lines = [
+        f"# Identified by `ppc identify` from {recording.source} ({len(recording.t)} samples, "
+        f"{recording.t[-1]:.1f} s, fitted on a {best.step:g} s grid).",
+        "# RMS speed error of each structure (m/s):",
+    ]
+    for fit in fits:
+        lines.append(
+            f"#   {fit.structure:12s} {fit.rms:.4f}"
+            + ("  <- chosen" if fit is best else "")
+            + f"  {fit.parameters()}"
+        )
+    section = best.parameters()
+    if max_speed is not None:
+        section["max_speed"] = max_speed
+    body = yaml.safe_dump({"simulation": {"vehicle": section}}, sort_keys=False)
+    return "\n".join(lines) + "\n" + body
+
+
+def plot_fit(fit: Fit, recording: Recording, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    model = speed_response(fit.vehicle, recording.t, recording.command)
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(11, 6), sharex=True, height_ratios=[3, 1])
+    top.plot(recording.t, recording.command, ":", color="grey", label="command")
+    top.plot(recording.t, recording.speed, label="measured")
+    top.plot(recording.t, model, label=f"model ({fit.structure})")
+    top.set_ylabel("speed [m/s]")
+    top.legend(loc="best")
+    top.set_title(f"{Path(recording.source).name}: RMS {fit.rms:.4f} m/s")
+    bottom.plot(recording.t, model - recording.speed)
+    bottom.set_ylabel("model - measured")
+    bottom.set_xlabel("t [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("log", help="CSV (t, command, speed; or a node --csv) or MAVLink .tlog")
+    parser.add_argument(
+        "--columns", default="t,cmd_vx,vx_body", help="CSV columns: time,command,speed"
+    )
+    parser.add_argument("--vehicle", type=int, help="the follower of a node run file (u{i}, v{i})")
+    parser.add_argument(
+        "--structures", default=",".join(STRUCTURES), help="models to fit, comma-separated"
+    )
+    parser.add_argument("--step", type=float, help="resampling grid [s] (default: median period)")
+    parser.add_argument("--max-dead-time", type=float, default=0.6, help="[s]")
+    parser.add_argument("--generations", type=int, default=60, help="differential evolution")
+    parser.add_argument("--max-speed", type=float, help="add max_speed [m/s] to the section")
+    parser.add_argument("--out", type=Path, help="write the YAML here (default: stdout)")
+    parser.add_argument("--plot", type=Path, help="PNG of measured vs model (default: beside LOG)")
+
+
+def run(args: argparse.Namespace) -> int:
+    columns = tuple(name.strip() for name in args.columns.split(","))
+    if len(columns) != 3:
+        raise ConfigError(f"--columns: expected time,command,speed, got {args.columns!r}")
+    recording = read_recording(args.log, columns, args.vehicle)
+    fits = identify(
+        recording,
+        structures=tuple(s.strip() for s in args.structures.split(",")),
+        step=args.step,
+        max_dead_time=args.max_dead_time,
+        generations=args.generations,
+    )
+    text = vehicle_yaml(fits, recording, args.max_speed)
+    if args.out:
+        args.out.write_text(text)
+        print(f"wrote {args.out}")
+    else:
+        print(text, end="")
+    plot = args.plot or Path(args.log).with_suffix(".identified.png")
+    print(f"plot {plot_fit(fits[0], recording, plot)}")
+    return 0
