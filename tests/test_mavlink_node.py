@@ -24,6 +24,13 @@ def test_options_reject_bad_times(name, value):
         NodeOptions(vehicle=1, url="udpout:127.0.0.1:1", **{name: value})
 
 
+@pytest.mark.parametrize("name", ["v2v_leader", "v2v_predecessor"])
+@pytest.mark.parametrize("value", [0, 256, -1])
+def test_options_reject_bad_v2v_system_ids(name, value):
+    with pytest.raises(ValueError, match=name):
+        NodeOptions(vehicle=1, url="udpout:127.0.0.1:1", **{name: value})
+
+
 def test_required_input_rates():
     assert required_input_rates(ROBOTS) == {"front": 50.0}  # the kinematic law: gaps only
     sensor = {**ROBOTS.raw["simulation"]["sensor"], "rate_hz": 20}

@@ -157,6 +157,10 @@ class NodeOptions:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        for name in ("v2v_leader", "v2v_predecessor"):
+            value = getattr(self, name)
+            if value is not None and not 1 <= value <= 255:
+                raise ValueError(f"{name} must be a system id in 1..255, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -528,7 +532,7 @@ class MavlinkNode(Background):
         head.attempts += 1
         head.started = now if head.started is None else head.started
         head.next_try = now + RETRY_PERIOD
-        head.refused = False
+        head.refused, head.last_result = False, None
         self._autopilot_text = None
         self.link.send(
             mavlink.MAVLink_command_long_message(
@@ -568,7 +572,7 @@ class MavlinkNode(Background):
     def _backoff(self, head: _Command, result: int | None, now: float, *, retry_now: bool) -> bool:
         """Schedule the next attempt of a persistent command; False when its deadline passed."""
         delay = min(BACKOFF_MAX, BACKOFF_FIRST * 2 ** (head.attempts - 1))
-        elapsed = now - (head.started or now)
+        elapsed = now - (now if head.started is None else head.started)
         if elapsed + (0.0 if retry_now else delay) > head.deadline:
             self._give_up(
                 head,
