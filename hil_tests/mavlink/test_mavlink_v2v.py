@@ -11,7 +11,7 @@ from ppc_embedded import Status
 COOPERATIVE = {"predecessor_speed": 1.0, "timeout": 0.5}  # Ploeg-style speed feed-forward
 
 
-def v2v_platoon(hil_config, platoon_factory, **plant_kwargs) -> Platoon:
+def v2v_platoon(hil_config, platoon_factory, key: bytes | None = None) -> Platoon:
     config = hil_config.replace("cooperative", **COOPERATIVE)
     leader_sysid = 1 + config.vehicles  # the plant's: sysid_base + N
 
@@ -21,9 +21,10 @@ def v2v_platoon(hil_config, platoon_factory, **plant_kwargs) -> Platoon:
             "v2v_broadcast": True,
             "v2v_leader": leader_sysid,
             "v2v_predecessor": leader_sysid if i == 1 else i - 1,
+            "signing_key": key,
         }
 
-    return platoon_factory(config, node_options=options, v2v=True, **plant_kwargs)
+    return platoon_factory(config, node_options=options, v2v=True, signing_key=key)
 
 
 def test_v2v_states_reach_the_controllers(hil_config, platoon_factory):
@@ -54,3 +55,12 @@ def test_v2v_states_reach_the_controllers(hil_config, platoon_factory):
 
 def _near(t: float, cut: list[float]) -> bool:
     return bool(cut) and cut[0] - 0.1 < t < cut[0] + 2.0
+
+
+def test_v2v_with_signing(hil_config, platoon_factory):
+    """Signed links: routed frames keep their signatures, the leader's broadcast is signed."""
+    platoon = v2v_platoon(hil_config, platoon_factory, key=bytes(range(32)))
+    run_lockstep(platoon, 8.0)
+    for node in platoon.nodes:
+        assert node.v2v_received > 0 and node.link.bad_signature == 0
+    assert all(r.link.bad_signature == 0 for r in platoon.plant.rovers)
