@@ -4,7 +4,9 @@ The same campaign runs (config/paper_pf_100hz.yaml with the evidence campaign's 
 leader profiles, 1 cm noise, 5% dropout) go through a ``ProcessPoolExecutor`` (the engine
 ``ppc check``/``ppc compare`` used) and through :func:`ppc_embedded.sim.runner.run_many` on a
 LocalCluster of as many workers, for N = 10 and N = 150, interleaved (both see the same load).
-Dask's overhead against the pool is given on a running cluster and with its start-up added.
+Dask's overhead against the pool is given on a running cluster and with its start-up added;
+the CPU time per run (the worker process's, all its threads) does not depend on the machine's
+load, the wall times do.
 
     python benchmarks/campaign_throughput.py [--workers 2] [--repeat 3]
 """
@@ -39,19 +41,25 @@ def cases(vehicles: int, runs: int, duration: float, folder: Path) -> list:
     return [campaign.case(i) for i in range(runs)]
 
 
-def pool_wall(work: list, workers: int) -> float:
+def timed_case(case) -> float:
+    """``simulate_case`` and the CPU time of its whole process (all threads) meanwhile."""
+    started = time.process_time()
+    simulate_case(case)
+    return time.process_time() - started
+
+
+def pool_run(work: list, workers: int) -> tuple[float, list[float]]:
     started = time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        rows = list(pool.map(simulate_case, work))
-    assert len(rows) == len(work)
-    return time.perf_counter() - started
+        cpu = list(pool.map(timed_case, work))
+    return time.perf_counter() - started, cpu
 
 
-def dask_wall(work: list, scheduler: str) -> float:
+def dask_run(work: list, scheduler: str) -> tuple[float, list[float]]:
     started = time.perf_counter()
-    results = run_many(simulate_case, work, scheduler=scheduler, progress=False)
+    results = run_many(timed_case, work, scheduler=scheduler, progress=False)
     assert all(r.ok for r in results), [r.error for r in results if not r.ok]
-    return time.perf_counter() - started
+    return time.perf_counter() - started, [r.value for r in results]
 
 
 def main() -> None:
@@ -64,8 +72,8 @@ def main() -> None:
     args = parser.parse_args()
     print(
         f"{'N':>4s} {'runs':>5s} {'sim s':>6s} {'pool wall':>10s} {'dask wall':>10s} "
-        f"{'cluster start':>14s} {'pool veh-s/s/core':>18s} {'dask veh-s/s/core':>18s} "
-        f"{'overhead':>9s} {'with start':>11s}"
+        f"{'start':>6s} {'pool veh-s/s/core':>18s} {'dask veh-s/s/core':>18s} "
+        f"{'overhead':>9s} {'+start':>7s} {'CPU/run pool':>13s} {'dask':>7s}"
     )
     with tempfile.TemporaryDirectory() as folder:
         for vehicles, duration in ((10, args.duration_10), (150, args.duration_150)):
@@ -75,18 +83,22 @@ def main() -> None:
             startup = time.perf_counter() - started
             pools, dasks = [], []
             try:
-                dask_wall(work[: args.workers], cluster.scheduler_address)  # workers import
+                dask_run(work[: args.workers], cluster.scheduler_address)  # workers import
                 for _ in range(args.repeat):  # interleaved: both see the same machine load
-                    pools.append(pool_wall(work, args.workers))
-                    dasks.append(dask_wall(work, cluster.scheduler_address))
+                    pools.append(pool_run(work, args.workers))
+                    dasks.append(dask_run(work, cluster.scheduler_address))
             finally:
                 cluster.close()
-            pool, dask = statistics.median(pools), statistics.median(dasks)
+            pool = statistics.median(wall for wall, _ in pools)
+            dask = statistics.median(wall for wall, _ in dasks)
+            pool_cpu = statistics.median(c for _, cpu in pools for c in cpu)
+            dask_cpu = statistics.median(c for _, cpu in dasks for c in cpu)
             volume = vehicles * duration * len(work) / args.workers
             print(
                 f"{vehicles:4d} {len(work):5d} {duration:6g} {pool:9.2f}s {dask:9.2f}s "
-                f"{startup:13.2f}s {volume / pool:18.1f} {volume / dask:18.1f} "
-                f"{100 * (dask / pool - 1):8.1f}% {100 * ((dask + startup) / pool - 1):10.1f}%"
+                f"{startup:5.2f}s {volume / pool:18.1f} {volume / dask:18.1f} "
+                f"{100 * (dask / pool - 1):8.1f}% {100 * ((dask + startup) / pool - 1):6.1f}% "
+                f"{pool_cpu:12.3f}s {dask_cpu:6.3f}s"
             )
 
 
