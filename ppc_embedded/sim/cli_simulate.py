@@ -7,6 +7,7 @@ import json
 import math
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -96,11 +97,15 @@ def run(args: argparse.Namespace) -> int:
     if bar:
         print(file=sys.stderr)
     summary = summarise(result, wall)
-    files = [write_run(result, out, args.format)]
-    if not args.no_plots:
-        from ppc_embedded.sim.plots import plot_result
+    # compression (zlib, zstd) releases the GIL: the run file is written while plotting
+    with ThreadPoolExecutor(max_workers=1) as writer:
+        written = writer.submit(write_run, result, out, args.format)
+        figures = []
+        if not args.no_plots:
+            from ppc_embedded.sim.plots import plot_result
 
-        files += plot_result(result, out)
+            figures = plot_result(result, out)
+        files = [written.result(), *figures]
     summary["files"] = [str(p) for p in files]
     if args.json:
         print(json.dumps(summary, indent=2))

@@ -52,8 +52,7 @@ def plot_result(result: SimulationResult, out_dir: str | Path, prefix: str = "")
     lower, upper = result.funnel_bounds()
     _, lower, upper = envelope(result.t, lower, upper, points=points)
     fig, ax = plt.subplots(figsize=(9, 4.5), constrained_layout=True)
-    for i in range(n):
-        ax.plot(t, e_p[:, i], color=colours[i], lw=1.0, label=f"$e_{{p_{{{i + 1}}}}}$")
+    _lines(ax, t, e_p, colours, 1.0, [f"$e_{{p_{{{i + 1}}}}}$" for i in range(n)])
     ax.plot(t, upper.max(axis=1), "k--", lw=1.2, label=r"$\overline{M}\rho_p(t)$")
     ax.plot(t, lower.min(axis=1), "k-.", lw=1.2, label=r"$-\underline{M}\rho_p(t)$")
     ax.set(xlabel="t [s]", ylabel="position error $e_{p_i}$ [m]", title=title)
@@ -65,8 +64,7 @@ def plot_result(result: SimulationResult, out_dir: str | Path, prefix: str = "")
 
     fig, ax = plt.subplots(figsize=(9, 4.5), constrained_layout=True)
     scale, unit = (1e-3, "kN") if cfg.mode == "dynamic" else (1.0, "m/s")
-    for i in range(n):
-        ax.plot(t, outputs[:, i] * scale, color=colours[i], lw=0.8, label=f"{i + 1}")
+    _lines(ax, t, outputs * scale, colours, 0.8, [f"{i + 1}" for i in range(n)])
     if np.isfinite(cfg.output_limit):
         for sign in (1, -1):
             ax.axhline(sign * cfg.output_limit * scale, color="r", ls="--", lw=1)
@@ -76,8 +74,7 @@ def plot_result(result: SimulationResult, out_dir: str | Path, prefix: str = "")
     paths.append(_save(fig, out / f"{prefix}inputs.png"))
 
     fig, ax = plt.subplots(figsize=(9, 4.5), constrained_layout=True)
-    for i in range(n):
-        ax.plot(t, gaps[:, i], color=colours[i], lw=1.0, label=f"{i}-{i + 1}")
+    _lines(ax, t, gaps, colours, 1.0, [f"{i}-{i + 1}" for i in range(n)])
     ax.axhline(cfg.collision_gap, color="r", ls="--", lw=1.2, label=r"$\Delta_{col}$")
     ax.axhline(cfg.connectivity_gap, color="b", ls="--", lw=1.2, label=r"$\Delta_{con}$")
     ax.set(xlabel="t [s]", ylabel="gap $p_{i-1}-p_i$ [m]", title=title)
@@ -126,6 +123,20 @@ def _string_figure(plt, result: SimulationResult, title: str, scale: float, unit
     return _save(fig, path)
 
 
+def _lines(ax, t: np.ndarray, y: np.ndarray, colours, width: float, labels) -> None:
+    """One line per column; beyond LEGEND_MAX columns one LineCollection (a single artist:
+    Agg draws it far faster than as many Line2D) and no labels."""
+    if y.shape[1] <= LEGEND_MAX:
+        for i in range(y.shape[1]):
+            ax.plot(t, y[:, i], color=colours[i], lw=width, label=labels and labels[i])
+        return
+    from matplotlib.collections import LineCollection
+
+    segments = np.stack([np.broadcast_to(t[:, None], y.shape), y], axis=-1).transpose(1, 0, 2)
+    ax.add_collection(LineCollection(segments, colors=colours, linewidths=width))
+    ax.autoscale_view()
+
+
 def _legend(plt, ax, n: int) -> None:
     ax.grid(alpha=0.3)
     if n <= LEGEND_MAX:
@@ -144,8 +155,7 @@ def _inset_tail(ax, t, e_p, lower, upper, colours) -> None:
     if len(t) - start < 3:
         return
     inset = ax.inset_axes([0.55, 0.08, 0.4, 0.35])
-    for i in range(e_p.shape[1]):
-        inset.plot(t[start:], e_p[start:, i], color=colours[i], lw=0.8)
+    _lines(inset, t[start:], e_p[start:], colours, 0.8, None)
     inset.plot(t[start:], upper[start:].max(axis=1), "k--", lw=1)
     inset.plot(t[start:], lower[start:].min(axis=1), "k-.", lw=1)
     inset.tick_params(labelsize=7)
