@@ -96,6 +96,16 @@ def test_same_file_and_seed_give_the_same_draws_and_more_runs_extend(base, tmp_p
         assert all(3.9 <= g <= 4.1 for g in v["simulation.initial.gaps"])
 
 
+def test_without_a_file_a_campaign_draws_vehicles_only(base):
+    config = load_config(base)
+    campaign = load_campaign(config, runs=4)
+    assert campaign.digest == load_campaign(config, seed=1).digest  # the default seed is 1
+    values = [campaign.case(i).values for i in range(4)]
+    assert [sorted(v) for v in values] == [["simulation.seed"]] * 4
+    assert len({v["simulation.seed"] for v in values}) == 4
+    assert campaign.case(3).config().raw["simulation"]["leader"] == {"profile": "paper"}
+
+
 def test_each_run_config_is_the_base_with_the_draws(base, tmp_path):
     case = load_campaign(load_config(base), campaign_file(tmp_path)).case(1)
     config = case.config()

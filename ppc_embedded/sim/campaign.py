@@ -340,11 +340,13 @@ class _CampaignParser:
             if path.startswith("fault") or path == "leader":
                 raise self.error(f"parameters.{path}", "reserved name (use faults: / leaders:)")
             draws[path] = self.draw(value, f"parameters.{path}")
+        runs = self.count(data.get("runs", 100), "runs", 1)
+        seed = self.count(data.get("seed", 1), "seed", 0)
         return Campaign(
             base=config,
             source=self.source,
-            runs=self.count(data.get("runs", 100), "runs", 1),
-            seed=self.count(data.get("seed", 1), "seed", 0),
+            runs=runs,
+            seed=seed,
             parameters=draws,
             leaders=tuple(
                 self.leader(v, f"leaders.{k}") for k, v in enumerate(self.list("leaders", data))
@@ -352,7 +354,7 @@ class _CampaignParser:
             faults=tuple(
                 self.fault(v, f"faults.{k}") for k, v in enumerate(self.list("faults", data))
             ),
-            raw=json.loads(json.dumps(dict(data), default=str)),
+            raw=json.loads(json.dumps({**data, "runs": runs, "seed": seed}, default=str)),
         )
 
     def list(self, key: str, data: Mapping) -> list:
