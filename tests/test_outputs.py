@@ -147,3 +147,15 @@ def test_many_followers_plot_with_a_colour_bar(tmp_path):
     paths = plot_result(simulate(config, record_hz=25.0), tmp_path)
     assert [p.name for p in paths] == ["errors.png", "inputs.png", "gaps.png", "string.png"]
     assert all(p.stat().st_size > 10_000 for p in paths)
+
+
+def test_summary_says_when_there_is_no_string_verdict(short_run):
+    from ppc_embedded.sim.cli_simulate import format_summary, summarise
+
+    summary = summarise(short_run, wall=0.0)  # 2 s < t_s = 10 s
+    assert summary["amplification_inf"] is None and summary["string_stable"] is False
+    json.dumps(summary, allow_nan=False)  # strict JSON: no NaN
+    assert "string stability: no samples after t_s = 10 s" in format_summary(summary)
+    summary["peak_error"] = [0.0, 0.5]
+    summary["amplification_inf"] = summary["amplification_l2"] = None  # infinite ratio
+    assert "= inf (L2: inf), worst follower 2" in format_summary(summary)

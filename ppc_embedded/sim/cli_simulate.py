@@ -227,14 +227,19 @@ def format_summary(s: dict) -> str:
 
 def _string_line(s: dict) -> str:
     """String stability after t_s (``sim.metrics``)."""
-    if s["amplification_inf"] is None:
+    if s["peak_error"][0] is None:
         return f"string stability: no samples after t_s = {s['t_s']:g} s"
-    worst = max(range(len(s["peak_error"])), key=lambda i: s["peak_error"][i] or 0.0)
+    worst = max(range(len(s["peak_error"])), key=lambda i: s["peak_error"][i])
     verdict = "string stable" if s["string_stable"] else "STRING UNSTABLE"
+
+    def ratio(x: float | None) -> str:  # None: follower 1 had no error, another had
+        return "inf" if x is None else f"{x:.3g}"
+
     return (
-        f"string: max_i ||e_i||_inf / ||e_1||_inf = {s['amplification_inf']:.3g} (L2: "
-        f"{s['amplification_l2']:.3g}), worst follower {worst + 1} ({s['peak_error'][worst]:.3g}"
-        f" m after t_s): {verdict} (tolerance {s['string_tolerance']:g})"
+        f"string: max_i ||e_i||_inf / ||e_1||_inf = {ratio(s['amplification_inf'])} (L2: "
+        f"{ratio(s['amplification_l2'])}), worst follower {worst + 1} "
+        f"({s['peak_error'][worst]:.3g} m after t_s): {verdict} (tolerance "
+        f"{s['string_tolerance']:g})"
     )
 
 
