@@ -1,5 +1,9 @@
 """Median ns per VehicleController.step (PF/BD x dynamic/kinematic), every guard on.
 
+Also PF with the cooperative (V2V) feed-forward of ``config/large_pf_100hz.yaml``: ``step``
+with fresh V2V information, ``step`` in the degraded mode (V2V lost), and one ``cooperate``
+call (a V2V message stored).
+
 Reports, measured in the same run: an empty method call and a bare law (the same law
 functions with no guards, no introspection) for reference, and allocations per tick
 (tracemalloc net bytes over 100k ticks). Timing is noisy on shared machines: read the ratios.
@@ -20,6 +24,7 @@ from ppc_embedded import load_config
 from ppc_embedded.law import funnel_term, performance
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "paper_bd.yaml"
+LARGE = Path(__file__).resolve().parents[1] / "config" / "large_pf_100hz.yaml"
 
 
 class Empty:
@@ -85,6 +90,22 @@ def main() -> None:
                 f"{architecture.upper()} {mode:13s}  {ns:9.0f}  {ns / empty:6.1f}  "
                 f"{ns / bare:6.2f}  {leak:10.3f}"
             )
+    large = load_config(LARGE)
+    for mode in ("dynamic", "kinematic"):
+        config = large.replace(mode=mode)
+        fresh = config.controller(1)
+        fresh.cooperate(1e9, 10.0, 0.5, 10.0, 0.5)  # never stale within the run
+        lost = config.controller(1)  # never received: the degraded mode
+        for name, controller in (("V2V fresh", fresh), ("V2V lost", lost)):
+            ns = median_ns(controller.step, args.repeat, args.number)
+            print(f"PF {mode:9s} {name:9s}  {ns:7.0f}  {ns / empty:6.1f}  {ns / bare:6.2f}")
+    message = large.controller(1).cooperate
+    times = timeit.repeat(
+        lambda: message(1.0, 10.0, 0.5, 10.0, 0.5), number=args.number, repeat=args.repeat
+    )
+    call_overhead = min(timeit.repeat(lambda: None, number=args.number, repeat=args.repeat))
+    ns = statistics.median((t - call_overhead) / args.number * 1e9 for t in times)
+    print(f"cooperate() one message: {ns:7.0f} ns")
 
 
 if __name__ == "__main__":

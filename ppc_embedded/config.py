@@ -68,6 +68,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "extrapolate": True,  # the leader's speed brought to now: v_0 + a_0 * age
         "fallback": "hold",  # hold | range_rate | none: the degraded mode, see Cooperation
         "fallback_kp": 20.0,  # hold: kp of the wide funnel (rho = 1) while degraded
+        "recovery_time": 0.0,  # hold: min s of wide funnel after V2V returns (and |e| <= rho_inf)
         "range_rate_filter": 0.05,  # s, low-pass time constant of the range rate
         "fallback_filter": 1.0,  # s, low-pass of the fallback's predecessor speed estimate
         "max_accel": 20.0,  # m/s^2: larger received |a| is rejected (counts 0)

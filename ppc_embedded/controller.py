@@ -165,7 +165,13 @@ class Cooperation:
       ``(Delta_col, Delta_con)`` (``rho = 1``, constant) with gain ``fallback_kp``. With a common
       reference instead of the predecessor's speed the gap errors follow each other through
       first-order lags (no string amplification), and the funnel keeps every gap inside the
-      band. When the information returns the funnels re-engage (``rho`` restarts at 1).
+      band. When the information returns, the feed-forward is fresh again but the wide funnel
+      stays for at least ``recovery_time`` and until the gap error is within the front funnel's
+      ``rho_inf`` (the gap error of the degraded spell is taken back along the string at the
+      fallback gain; the nominal gain at rho = 1 is far weaker); then the nominal funnels
+      re-engage (``rho`` restarts at 1). At both switches v_d moves
+      from its last value to the new law's with time constant ``fallback_filter`` (a step in
+      v_d would leave the velocity funnel).
     * ``range_rate``: a lost leader speed is replaced by the predecessor's (V2V), a lost
       predecessor speed by own speed + range rate (low-passed with ``range_rate_filter``, then
       with ``fallback_filter`` from the last value used); in kinematic mode without a speed
@@ -183,6 +189,7 @@ class Cooperation:
     extrapolate: bool = True
     fallback: str = "hold"
     fallback_kp: float = 20.0
+    recovery_time: float = 0.0
     range_rate_filter: float = 0.05
     fallback_filter: float = 1.0
     max_accel: float = 20.0
@@ -204,6 +211,10 @@ class Cooperation:
             _require(math.isfinite(value) and value >= 0.0, f"{name} must be >= 0, got {value!r}")
         _finite_positive("timeout", self.timeout)
         _finite_positive("fallback_kp", self.fallback_kp)
+        _require(
+            math.isfinite(self.recovery_time) and self.recovery_time >= 0.0,
+            f"recovery_time must be finite and >= 0, got {self.recovery_time!r}",
+        )
         _require(self.fallback in FALLBACKS, f"fallback must be one of {FALLBACKS}")
         for name in ("range_rate_filter", "fallback_filter"):
             value = getattr(self, name)
@@ -286,6 +297,8 @@ class VehicleController:
         "_fallback_tau",
         "_hold_fallback",
         "_fallback_kp",
+        "_recovery_time",
+        "_recovery_error",
         "_range_rate_fallback",
         "_max_accel",
         "_needs_leader",
@@ -314,6 +327,8 @@ class VehicleController:
         "_rate_t",
         "v2v_rejected",
         "_degraded",
+        "_ff_offset",
+        "_wide_until",
         # last tick, for introspection
         "e_p",
         "rho_p",
@@ -422,6 +437,8 @@ class VehicleController:
         self._fallback_tau = co.fallback_filter
         self._hold_fallback = co.fallback == "hold"
         self._fallback_kp = co.fallback_kp
+        self._recovery_time = co.recovery_time
+        self._recovery_error = front.rho_inf
         self._range_rate_fallback = co.fallback == "range_rate"
         self._max_accel = co.max_accel
         self._needs_leader = co.needs_leader
@@ -450,6 +467,8 @@ class VehicleController:
         self._rate_t = -math.inf
         self.v2v_rejected = 0
         self._degraded = False
+        self._ff_offset = 0.0
+        self._wide_until = -math.inf
         self.v_ff = self.a_ff = 0.0
 
     @property
@@ -589,14 +608,23 @@ class VehicleController:
             if not self._engaged:
                 self._engaged = True
                 self._t0 = t
-            degraded = False
+            degraded = switched = False
             if self._cooperative:
                 lost = self._feedforward(t, front_gap, fresh_gap, speed)
                 flags |= lost
                 if self._hold_fallback:
-                    degraded = lost != 0
-                    if self._degraded and not degraded:  # recovered: the funnels re-engage
+                    if lost:
+                        self._wide_until = _INF
+                    elif self._wide_until == _INF:  # V2V is back: wide funnel for a while
+                        self._wide_until = t + self._recovery_time
+                        switched = True
+                    degraded = t < self._wide_until or (
+                        self._degraded
+                        and abs(front_gap - self._front_desired) > self._recovery_error
+                    )
+                    if self._degraded and not degraded:  # the nominal funnels re-engage
                         self._t0 = t
+                        switched = True
                     self._degraded = degraded
             tau = t - self._t0
             rho = 1.0 if degraded else performance(tau, 1.0, self._front_floor, self._front_decay)
@@ -629,6 +657,9 @@ class VehicleController:
                 self.xi_rear = xi
             if self._cooperative:
                 output = output * (self._fallback_kp if degraded else self.kp) + self.v_ff
+                if switched:  # v_d continues from its last value, the offset fades out
+                    self._ff_offset = self.v_d - output
+                output += self._ff_offset
             else:
                 output *= self.kp
             self.v_d = output
@@ -726,9 +757,12 @@ class VehicleController:
                 flags = _V2V_LOST
             leader = predecessor
             leader_accel = 0.0
-        if flags and self._hold_fallback:
-            self.a_ff = 0.0  # v_ff holds its last value
-            return flags
+        if self._hold_fallback:
+            if flags:
+                self.a_ff = self._ff_offset = 0.0  # v_ff holds its last value
+                return flags
+            if self._ff_offset != 0.0:  # after a recovery: the v_d offset fades out
+                self._ff_offset = low_pass(self._ff_offset, 0.0, dt, self._fallback_tau)
         self.v_ff = cooperative_feedforward(
             leader, predecessor, self._w_leader, self._w_predecessor
         )

@@ -109,24 +109,55 @@ def test_fallback_starts_from_the_last_value_and_low_passes_the_estimate():
 
 
 def test_hold_fallback_widens_the_funnel_holds_v_ff_and_re_engages_on_recovery():
-    c = make("dynamic", leader_speed=1.0, leader_accel=500.0, timeout=0.5, fallback_kp=5.0)
+    c = make(
+        "dynamic",
+        leader_speed=1.0,
+        leader_accel=500.0,
+        timeout=0.5,
+        fallback_kp=5.0,
+        recovery_time=0.0,
+    )
     c.cooperate(0.0, leader_speed=10.0, leader_accel=1.0)
     c.step(0.0, 4.0, None, 9.0)
-    c.step(0.4, 4.3, None, 9.0)
+    c.step(0.4, 4.15, None, 9.0)
     assert not c.status & LOST and c.v_ff == pytest.approx(10.4) and c.a_ff == 500.0
-    c.step(0.6, 4.3, None, 9.0)  # lost: v_ff held, no accel term, rho = 1, kp = fallback_kp
+    c.step(0.6, 4.15, None, 9.0)  # lost: v_ff held, no accel term, rho = 1, kp = fallback_kp
     assert c.status & LOST
     assert c.v_ff == pytest.approx(10.4) and c.a_ff == 0.0
     assert c.rho_p == 1.0
-    assert c.v_d == pytest.approx(10.4 + 5.0 * funnel_term(0.3, 1.0, 3.8, 3.8), rel=1e-12)
-    c.step(20.0, 4.3, None, 9.0)  # still lost: the funnel does not shrink
+    assert c.v_d == pytest.approx(10.4 + 5.0 * funnel_term(0.15, 1.0, 3.8, 3.8), rel=1e-12)
+    c.step(20.0, 4.15, None, 9.0)  # still lost: the funnel does not shrink
     assert c.rho_p == 1.0 and c.v_ff == pytest.approx(10.4)
+    degraded_v_d = c.v_d
     c.cooperate(20.0, leader_speed=12.0)
-    c.step(20.0, 4.3, None, 9.0)  # back: nominal law, funnels re-engaged at t = 20
-    assert not c.status & LOST and c.v_ff == 12.0 and c.rho_p == 1.0
+    c.step(20.0, 4.15, None, 9.0)  # back: nominal law, funnels re-engaged at t = 20,
+    assert not c.status & LOST and c.rho_p == 1.0 and c.v_ff == 12.0
+    assert c.v_d == pytest.approx(degraded_v_d, rel=1e-12)  # v_d continues, no step
+    offset = degraded_v_d - 12.0 - 2.0 * funnel_term(0.15, 1.0, 3.8, 3.8)
     c.cooperate(30.0, leader_speed=12.0)
-    c.step(30.0, 4.3, None, 9.0)
-    assert c.rho_p == pytest.approx(FRONT.rho(10.0), rel=1e-12)
+    c.step(30.0, 4.15, None, 9.0)
+    rho = FRONT.rho(10.0)
+    assert c.rho_p == pytest.approx(rho, rel=1e-12)
+    nominal = 12.0 + 2.0 * funnel_term(0.15 / rho, rho, 3.8, 3.8)
+    assert c.v_d == pytest.approx(nominal + offset / 11.0, rel=1e-12)  # the offset fades
+
+
+def test_hold_fallback_keeps_the_wide_funnel_for_recovery_time_after_v2v_returns():
+    c = make("dynamic", leader_speed=1.0, timeout=0.5, fallback_kp=5.0, recovery_time=5.0)
+    c.step(0.0, 4.1, None, 0.0)  # nothing received yet: degraded
+    assert c.status & LOST and c.rho_p == 1.0
+    for t in (1.0, 5.9):
+        c.cooperate(t, leader_speed=3.0)
+        c.step(t, 4.1, None, 3.0)  # fresh feed-forward, still the wide funnel and fallback_kp
+        assert not c.status & LOST and c.v_ff == 3.0 and c.rho_p == 1.0
+    c.cooperate(6.0, leader_speed=3.0)
+    c.step(6.0, 4.3, None, 3.0)  # 5 s after V2V returned, but |e| = 0.3 m > rho_inf: wide
+    assert c.rho_p == 1.0
+    c.cooperate(6.5, leader_speed=3.0)
+    c.step(6.5, 4.1, None, 3.0)  # |e| = 0.1 m <= rho_inf = 0.2 m: nominal engaged at t = 6.5
+    c.cooperate(7.5, leader_speed=3.0)
+    c.step(7.5, 4.3, None, 3.0)
+    assert c.rho_p == pytest.approx(FRONT.rho(1.0), rel=1e-12)
 
 
 def test_fallback_none_drops_the_feedforward():

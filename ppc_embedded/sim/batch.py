@@ -83,6 +83,9 @@ class BatchController:
         self.predecessor_estimate = np.zeros(n)
         self.t0 = np.zeros(n)  # engagement time per vehicle (re-engaged after a degraded spell)
         self.degraded = np.zeros(n, dtype=bool)
+        self.ff_offset = np.zeros(n)
+        self.wide_until = np.full(n, -np.inf)
+        self.rho_inf = np.array([f.rho_inf for f in self.config.funnels])
         self.rate_gap: np.ndarray | None = None
         self.v_ff = np.zeros(n)
         self.a_ff = np.zeros(n)
@@ -160,6 +163,9 @@ class BatchController:
             leader_accel, predecessor_accel, co.leader_accel, co.predecessor_accel
         )
         if co.fallback == "hold":  # v_ff holds its last value, no acceleration term
+            if dt < np.inf:  # after a recovery the v_d offset fades out
+                self.ff_offset = low_pass(self.ff_offset, 0.0, dt, co.fallback_filter)
+            self.ff_offset = np.where(lost, 0.0, self.ff_offset)
             v_ff = np.where(lost, self.v_ff, v_ff)
             a_ff = np.where(lost, 0.0, a_ff)
         self.v_ff, self.a_ff = v_ff, a_ff
@@ -193,9 +199,18 @@ class BatchController:
         tau, kp, wide, cooperative = t, self.kp, None, 0
         if co is not None:
             cooperative = self.feedforward(t, front_gaps, speeds)
+            switched = None
             if co.fallback == "hold":
-                wide = cooperative != 0
-                self.t0[self.degraded & ~wide] = t  # recovered: the funnels re-engage
+                lost = cooperative != 0
+                back = ~lost & (self.wide_until == np.inf)  # V2V is back: wide for a while
+                self.wide_until[lost] = np.inf
+                self.wide_until[back] = t + co.recovery_time
+                wide = (t < self.wide_until) | (
+                    self.degraded & (np.abs(front_gaps - self.desired) > self.rho_inf)
+                )
+                renewed = self.degraded & ~wide
+                self.t0[renewed] = t  # the nominal funnels re-engage
+                switched = back | renewed
                 self.degraded = wide
                 tau = t - self.t0
                 kp = np.where(wide, co.fallback_kp, self.kp)
@@ -215,6 +230,9 @@ class BatchController:
         v_d = kp * term
         if co is not None:
             v_d = v_d + self.v_ff
+            if switched is not None:  # v_d continues from its last value, the offset fades
+                self.ff_offset = np.where(switched, self.v_d - v_d, self.ff_offset)
+                v_d = v_d + self.ff_offset
         self.e_p, self.rho_p, self.v_d = e_p, rho_p, v_d
         if self.kinematic:
             output = v_d
