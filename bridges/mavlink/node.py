@@ -279,6 +279,7 @@ class MavlinkNode(Background):
         self.accel: float | None = None  # own acceleration, from the speed samples [m/s^2]
         self._last_speed: tuple[float, float] | None = None  # (stamp, speed)
         self.v2v_received = 0  #: V2V states handed to the controller
+        self._v2v_last: dict[str, tuple[float, float, float]] = {}  # role: (stamp, v, a)
         self.link = Link(
             options.url,
             source_system=options.source_system,
@@ -392,15 +393,24 @@ class MavlinkNode(Background):
         # the same time base as step's t: lock-step shares plant time; real time converts the
         # sender's Unix stamp to our clock (needs the vehicles' clocks synchronised, e.g. NTP)
         stamp = sent if o.clock == "lockstep" else now - (time.time() - sent)
-        nan = math.nan
-        self.controller.cooperate(
-            stamp,
-            leader_speed=msg.vx if leader else nan,
-            leader_accel=msg.ax if leader else nan,
-            predecessor_speed=msg.vx if predecessor else nan,
-            predecessor_accel=msg.ax if predecessor else nan,
-        )
+        for role, applies in (("leader", leader), ("predecessor", predecessor)):
+            if applies:
+                self._v2v_last[role] = (stamp, msg.vx, msg.ax)
+        self._cooperate(leader, predecessor)
         self.v2v_received += 1
+
+    def _cooperate(self, leader: bool = True, predecessor: bool = True) -> None:
+        """Hand the latest V2V states to the controller (again after a reset: they are still
+        valid, and the controller ages them)."""
+        for role, wanted in (("leader", leader), ("predecessor", predecessor)):
+            if wanted and role in self._v2v_last:
+                stamp, speed, accel = self._v2v_last[role]
+                if role == "leader":
+                    self.controller.cooperate(stamp, leader_speed=speed, leader_accel=accel)
+                else:
+                    self.controller.cooperate(
+                        stamp, predecessor_speed=speed, predecessor_accel=accel
+                    )
 
     def input_rate(self, name: str) -> float:
         """Measured arrival rate [Hz] of an input over its last RATE_WINDOW messages (0: < 2)."""
@@ -690,6 +700,7 @@ class MavlinkNode(Background):
                 self._report(mavlink.MAV_SEVERITY_WARNING, f"PPC{i}: not engaging: {reason}")
             return "standby"
         self.controller.reset()
+        self._cooperate()
         self.engaged_at = t
         self._report(mavlink.MAV_SEVERITY_INFO, f"PPC{i}: engaged, front gap {front:.2f} m")
         return "active"

@@ -8,7 +8,9 @@ from mavlink_hil import Platoon, run_lockstep
 
 from ppc_embedded import Status
 
-COOPERATIVE = {"predecessor_speed": 1.0, "timeout": 0.5}  # Ploeg-style speed feed-forward
+# Ploeg-style speed feed-forward; on loss the predecessor's speed from the range rate (the
+# default 'hold' fallback, fallback_kp 20, loses the robots' band: see the helper's report)
+COOPERATIVE = {"predecessor_speed": 1.0, "timeout": 0.5, "fallback": "range_rate"}
 
 
 def v2v_platoon(hil_config, platoon_factory, key: bytes | None = None) -> Platoon:
@@ -44,10 +46,10 @@ def test_v2v_states_reach_the_controllers(hil_config, platoon_factory):
         i = node.options.vehicle
         active = [r for r in platoon.ticks[i] if r.state == "active"]
         assert node.v2v_received > len(active), f"node {i}: {node.v2v_received} V2V states"
-        steady = [r for r in active if r.t > node.engaged_at + 1.0 and not _near(r.t, cut)]
+        # from the first tick on: the node hands the controller its V2V states after the reset
+        steady = [r for r in active if not _near(r.t, cut)]
         assert steady and not any(r.flags & Status.V2V_LOST for r in steady), f"node {i}"
-    engaged = platoon.nodes[2].engaged_at
-    lost = [r for r in platoon.ticks[3] if r.flags & Status.V2V_LOST and r.t > engaged + 0.1]
+    lost = [r for r in platoon.ticks[3] if r.flags & Status.V2V_LOST]
     # lost 0.5 s (cooperative.timeout) after rover 2 was cut off, back when its radio was
     assert lost and min(r.t for r in lost) > cut[0] + 0.45
     assert max(r.t for r in lost) < cut[0] + 1.1
