@@ -1,11 +1,20 @@
 """ppc check and ppc tune: estimates, verdicts, the search (ppc compare: test_compare.py)."""
 
+import math
+
 import pytest
 
 from ppc_embedded.cli import main
+from ppc_embedded.config import load_config, parse_config
 from ppc_embedded.law import funnel_term
-from ppc_embedded.sim.check import check_config, estimate_loops, required_force
-from ppc_embedded.sim.scenario import simulation_spec
+from ppc_embedded.sim.check import (
+    PHASE_MARGIN,
+    check_config,
+    estimate_loops,
+    phase_margin,
+    required_force,
+)
+from ppc_embedded.sim.scenario import VehicleSpec, simulation_spec
 from ppc_embedded.sim.tune import RULE_LEVELS, design, tune
 from tests.conftest import CONFIG
 
@@ -64,6 +73,57 @@ def test_tune_output_is_accepted_by_check(robots):
     assert tuned.rate_hz == 50.0 and tuned.output_limit == 0.5
     assert tuned.kp[0] == pytest.approx(rules.kp)
     assert check_config(tuned, seeds=1).ok
+
+
+ROVER = CONFIG / "ardupilot_rover_20hz.yaml"
+
+
+def issue_config(vehicle: dict, n: int = 1):
+    """The issue's failing config: what ``ppc tune --rate 20 --v-max 2 --noise 0.01`` made for
+    ``motor_lag: 0.4`` on the rover scenario (rho_inf 0.3736 m, kp 0.08984, measured)."""
+    raw = load_config(ROVER).raw
+    raw = {k: v for k, v in raw.items() if k != "cooperative"}
+    config = parse_config(raw, str(ROVER)).replace(vehicles=n)
+    config = config.replace("funnel", rho_inf=0.3736).replace("gains", kp=0.08984)
+    return config.replace("simulation", vehicle=vehicle, duration=12.0)
+
+
+def test_phase_margin_of_a_lag_and_a_dead_time():
+    vehicle = VehicleSpec(motor_lag=0.4)
+    margin, crossover = phase_margin(2.0, vehicle, 0.0)
+    # |L| = 2 / (w sqrt(1 + 0.16 w^2)) = 1 and PM = 90 - atan(0.4 w)
+    assert 2.0 / (crossover * math.hypot(1, 0.4 * crossover)) == pytest.approx(1.0, rel=1e-2)
+    assert margin == pytest.approx(90 - math.degrees(math.atan(0.4 * crossover)), abs=0.1)
+    delayed, same = phase_margin(2.0, vehicle, 0.2)
+    assert same == crossover and delayed == pytest.approx(margin - math.degrees(0.2 * same))
+
+
+def test_check_rejects_the_issue_config_on_the_identified_vehicle():
+    """It passed on the first-order model it was tuned for; the identified rover says NO."""
+    tuned_for = issue_config({"motor_lag": 0.4, "max_speed": 2.5})
+    assert check_config(tuned_for, seeds=1).ok
+    identified = issue_config(load_config(ROVER).raw["simulation"]["vehicle"])
+    report = check_config(identified, seeds=1)
+    assert not report.ok
+    assert report.loops[0].phase_margin < PHASE_MARGIN
+    assert any("phase margin" in reason for reason in report.reasons)
+    assert any("funnel lost" in reason for reason in report.reasons)  # and so does simulation
+
+
+def test_tune_will_not_go_below_checks_phase_margin():
+    identified = issue_config(load_config(ROVER).raw["simulation"]["vehicle"])
+    candidate = design(identified, 20.0, 0.3736, 2.0)
+    assert not candidate.feasible and "phase margin" in candidate.problem
+    tuned, _, rules = tune(identified, 20.0, limit=2.0, seeds=1, refine=1, jobs=1, log=len)
+    assert tuned is None and "phase margin" in rules.problem  # no feed-forward: infeasible
+
+
+def test_shipped_rover_configs_pass_check():
+    for rate in (20, 50):
+        config = load_config(CONFIG / f"ardupilot_rover_{rate}hz.yaml").replace(vehicles=2)
+        report = check_config(config, seeds=1, margin=0.2, duration=20.0, jobs=1)
+        assert report.ok, report.format()
+        assert report.loops[0].phase_margin >= PHASE_MARGIN
 
 
 def test_tune_says_when_infeasible(paper_pf, tmp_path, capsys):

@@ -3,7 +3,8 @@
 Two pieces of evidence, and a verdict with its reasons:
 
 1. **An estimate of the tick rate the loops need.** Each stage of the law is a first-order loop
-   around its operating point: the position stage must produce the leader's top speed (PF; under
+   around its operating point: the position stage must produce the leader's top speed, less
+   what the ``cooperative:`` speed feed-forward sends (:func:`carried_share`) (PF; under
    BD the first follower carries ``N`` times that, since ``v_d = kp S^T g`` means
    ``g = S^-T v / kp``), the velocity stage must produce the force for the top speed, the top
    acceleration and the largest disturbance of the heaviest vehicle (from the ``simulation``
@@ -11,9 +12,17 @@ Two pieces of evidence, and a verdict with its reasons:
    largest eigenvalue of ``S S^T``) and ``kv d(funnel_term)/de / m_min``; a sampled first-order
    loop ``e_{k+1} = (1 - g T) e_k`` is stable for ``g T < 2`` (it overshoots beyond 1); the
    check asks for ``g T <= 1.5``, a quarter short of instability, so ``rate >= g / 1.5``. In
-   kinematic mode the position loop and the vehicle's first-order speed response form a
-   second-order loop damped at
-   ``zeta = 1 / (2 sqrt(g motor_lag))``; below 0.7 the check warns (overshoot).
+   kinematic mode the position loop closes around the vehicle's speed response: the open loop
+   ``L(s) = g G(s) exp(-s tau) / s`` with ``G`` the first- or second-order response of
+   ``simulation.vehicle`` and ``tau`` its ``dead_time`` plus half a tick (zero-order hold) plus
+   half a sensor period when the sensor samples slower than the tick. Its **phase margin** at
+   the crossover must be at least ``PHASE_MARGIN`` (45 degrees; below that the loop rings and,
+   since the PPC gain grows toward the funnel edge, diverges: a NO when the vehicle has a dead
+   time or a second-order response, a note for the paper's first-order vehicles, whose verdict
+   the simulation gives as before). A first-order heuristic
+   that ignores the dead time is not enough: a config tuned for ``motor_lag`` 0.4 has 29
+   degrees on the identified ArduPilot Rover. With a first-order response the loop is also
+   damped at ``zeta = 1 / (2 sqrt(g motor_lag))``; below 0.7 the check warns (overshoot).
 2. **Simulation at the configured rate** over ``--seeds`` vehicle draws with the configured sensor
    model: funnels held with at least ``--margin`` of their width to spare, the peak ``abs(u)``
    or ``abs(v)`` against ``limits.output``.
@@ -33,20 +42,62 @@ import numpy as np
 from ppc_embedded.config import PlatoonConfig, load_config
 from ppc_embedded.law import funnel_term
 from ppc_embedded.sim.models import make_leader
-from ppc_embedded.sim.scenario import SimulationSpec, simulation_spec
+from ppc_embedded.sim.scenario import SimulationSpec, VehicleSpec, simulation_spec
 
 __all__ = [
     "CheckReport",
     "LoopEstimate",
     "add_arguments",
+    "carried_share",
     "check_config",
+    "delayed_or_resonant",
     "estimate_loops",
+    "loop_delay",
+    "phase_margin",
     "required_force",
     "run",
     "simulate_seeds",
 ]
 
 CLEAN_LOOP = 1.5  # g T accepted for a sampled first-order loop (unstable at 2)
+PHASE_MARGIN = 45.0  # degrees: the least a kinematic position loop may have
+
+
+def loop_delay(spec: SimulationSpec, rate_hz: float) -> float:
+    """Dead time of the position loop [s]: the vehicle's, half a tick of zero-order hold, and
+    half a sensor period when the sensor samples slower than the tick."""
+    sensor = spec.sensor.rate_hz
+    slow_sensor = 0.5 / sensor if sensor is not None and sensor < rate_hz else 0.0
+    return spec.vehicle.dead_time + 0.5 / rate_hz + slow_sensor
+
+
+def delayed_or_resonant(vehicle: VehicleSpec) -> bool:
+    """A dead time or a second-order response: the phase margin decides (without them the
+    first-order loop cannot lose its phase in continuous time and the simulation decides)."""
+    return vehicle.dead_time > 0 or vehicle.response == "second"
+
+
+def speed_frequency_response(vehicle: VehicleSpec, omega: np.ndarray) -> np.ndarray:
+    """G(j omega) of a kinematic vehicle's speed response, without its dead time."""
+    s = 1j * omega
+    if vehicle.response == "second":
+        wn, zeta = vehicle.natural_frequency, vehicle.damping
+        return wn * wn * (1 + vehicle.lead_time * s) / (s * s + 2 * zeta * wn * s + wn * wn)
+    return 1.0 / (1.0 + vehicle.motor_lag * s)
+
+
+def phase_margin(gain: float, vehicle: VehicleSpec, delay: float) -> tuple[float, float]:
+    """(phase margin [deg], crossover [rad/s]) of ``L(s) = gain G(s) exp(-s delay) / s``."""
+    if not math.isfinite(gain):
+        return -math.inf, math.nan
+    omega = np.logspace(-4, 4, 8001)
+    loop = gain * speed_frequency_response(vehicle, omega) / (1j * omega)
+    phase = np.unwrap(np.angle(loop)) - omega * delay
+    above = np.nonzero(np.abs(loop) >= 1.0)[0]
+    if not above.size:
+        return math.inf, math.nan
+    k = above[-1]  # the last crossover decides
+    return 180.0 + math.degrees(phase[k]), float(omega[k])
 
 
 @dataclass(frozen=True)
@@ -56,6 +107,7 @@ class LoopEstimate:
     operating_fraction: float  # |xi| at the operating point as a fraction of the funnel edge
     required_rate: float  # Hz
     note: str = ""
+    phase_margin: float = math.nan  # degrees (kinematic position loop)
 
 
 @dataclass
@@ -136,6 +188,15 @@ def funnel_slope(xi: float, rho: float, m_lower: float, m_upper: float) -> float
     )
 
 
+def carried_share(config: PlatoonConfig) -> float:
+    """The share of the leader's speed the funnel term must produce: what the ``cooperative:``
+    speed feed-forward (leader and predecessor weights) does not already send."""
+    cooperation = config.cooperation
+    if cooperation is None:
+        return 1.0
+    return 1.0 - cooperation.leader_speed - cooperation.predecessor_speed
+
+
 def leader_envelope(spec: SimulationSpec) -> tuple[float, float]:
     leader = make_leader(spec.leader)
     t = np.linspace(0.0, spec.duration, 4001)
@@ -164,7 +225,7 @@ def estimate_loops(
     v_top, a_top = leader_envelope(spec)
     inside = 1.0 - config.guards.funnel_clamp
     coupling = 4.0 if config.architecture == "bd" else 1.0
-    carried = config.vehicles if config.architecture == "bd" else 1
+    carried = (config.vehicles if config.architecture == "bd" else 1) * carried_share(config)
     loops = []
     problems = []
     position = None
@@ -190,9 +251,20 @@ def estimate_loops(
     loops.append(position)
     position_gain = position.gain
     if config.mode == "kinematic":
-        lag = spec.vehicle.motor_lag
+        vehicle = spec.vehicle
+        margin, crossover = phase_margin(position_gain, vehicle, loop_delay(spec, config.rate_hz))
+        loops[0] = dataclasses.replace(
+            position,
+            phase_margin=margin,
+            note=(
+                f"(phase margin {margin:.0f} deg at {crossover:.3g} rad/s against "
+                f"{1000 * loop_delay(spec, config.rate_hz):.0f} ms dead time and the "
+                f"{vehicle.response}-order speed response)"
+            ),
+        )
+        lag = vehicle.motor_lag
         damping = 1.0 / (2.0 * math.sqrt(position_gain * lag))
-        if damping < 0.7:
+        if vehicle.response == "first" and damping < 0.7:
             problems.append(
                 f"the position loop ({position_gain:.3g} 1/s) against the vehicles' speed "
                 f"response (motor_lag {lag:g} s) is damped at zeta = {damping:.2f} (< 0.7: "
@@ -279,6 +351,13 @@ def check_config(
             report.reasons.append(
                 f"{loop.stage} loop: needs about {loop.required_rate:.4g} Hz, configured "
                 f"{config.rate_hz:g} Hz {loop.note}".rstrip()
+            )
+        if loop.phase_margin < PHASE_MARGIN:
+            decisive = delayed_or_resonant(spec.vehicle)
+            (report.reasons if decisive else report.warnings).append(
+                f"{loop.stage} loop: phase margin {loop.phase_margin:.0f} deg < "
+                f"{PHASE_MARGIN:g} deg against the vehicles' dead time and speed response "
+                "(simulation.vehicle): it rings and loses the funnel; lower kp or widen rho_inf"
             )
     if simulate:
         report.simulated = simulate_seeds(config, spec, seeds, jobs)

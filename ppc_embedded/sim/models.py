@@ -304,6 +304,7 @@ class Actuation:
             self.z = initial.copy() if self.lag > 0 else None  # the applied force
         self.delay = CommandDelay(self.dead_time, initial)
         self.r = self.target(initial)
+        self.direction = np.sign(self.r)  # of the last non-zero set-point (stop_at_zero)
         self.slewed = not (np.all(np.isinf(self.rise)) and np.all(np.isinf(self.fall)))
 
     def target(self, command: np.ndarray) -> np.ndarray:
@@ -397,8 +398,9 @@ class Plant:
         speeds = follower + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
         if z is not None:
             act.z = z + (h / 6.0) * (j1 + 2.0 * (j2 + j3) + j4)
-        if act.stops:  # a zero set-point brakes to a standstill, never through it
-            stopped = (r4 == 0) & (speeds * follower < 0)
+        if act.stops:  # a zero set-point brakes to a standstill, never against the last one
+            act.direction = np.where(r4 != 0, np.sign(r4), act.direction)
+            stopped = (r4 == 0) & (speeds * act.direction < 0)
             speeds[stopped] = 0.0
             if act.z is not None:
                 act.z[stopped] = 0.0

@@ -10,9 +10,13 @@ The documented search:
    funnel, with ``c`` the smallest value whose loop gain stays within ``Rules.velocity_share`` of
    the tick rate. The position loop should stay within ``Rules.position_share`` of the rate and
    below half of the velocity loop (a rule the simulation may overrule)
-   (kinematic: ``gain * motor_lag <= 0.5``). The smallest ``rho_inf`` meeting these rules is
-   found by bisection. Three sets of shares (``RULE_LEVELS``, from aggressive to conservative)
-   are tried and the passing design with the smallest ``rho_inf`` wins.
+   (kinematic: ``gain * motor_lag <= 0.5`` for a first-order response, and a phase margin of
+   at least ``TUNE_PHASE_MARGIN`` = 60 degrees against the vehicle's dead time and speed
+   response, :func:`ppc_embedded.sim.check.phase_margin`, when the vehicle has a dead time or a
+   second-order response; below check's 45 degrees a candidate is not even simulated). The
+   smallest ``rho_inf`` meeting these rules is found by bisection.
+   Three sets of shares (``RULE_LEVELS``, from aggressive to conservative) are tried and the
+   passing design with the smallest ``rho_inf`` wins.
 2. **Evidence by simulation** at the tick rate over ``--seeds`` vehicle draws, with the sensor
    noise: funnels held with ``--margin`` to spare, outputs within ``--u-max``/``--v-max``, gaps
    within limits. Failing candidates get a wider ``rho_inf`` (x 1.5) until one passes, then
@@ -33,14 +37,20 @@ import yaml
 from ppc_embedded.config import PlatoonConfig, load_config, parse_config
 from ppc_embedded.law import funnel_term
 from ppc_embedded.sim.check import (
+    PHASE_MARGIN,
+    delayed_or_resonant,
     funnel_slope,
     leader_envelope,
+    loop_delay,
+    phase_margin,
     required_force,
     simulate_seeds,
 )
 from ppc_embedded.sim.scenario import simulation_spec, with_sensor
 
 __all__ = ["Candidate", "add_arguments", "design", "run", "tune"]
+
+TUNE_PHASE_MARGIN = PHASE_MARGIN + 15.0  # degrees: what tune designs for (check accepts 45)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,9 +120,17 @@ def design(
     position_gain = coupling * kp * funnel_slope(xi, floor, m_lower, m_upper)
     candidate = Candidate(rho_inf, kp, position_gain=position_gain)
     if config.mode == "kinematic":
-        lag = spec.vehicle.motor_lag
-        if position_gain * lag > 0.5:
+        vehicle = spec.vehicle
+        margin, _ = phase_margin(position_gain, vehicle, loop_delay(spec, rate))
+        if margin < PHASE_MARGIN and delayed_or_resonant(vehicle):  # ppc check would say NO
+            candidate.problem = f"phase margin {margin:.0f} deg < {PHASE_MARGIN:g} deg"
+        elif vehicle.response == "first" and position_gain * vehicle.motor_lag > 0.5:
             candidate.warning = f"position loop {position_gain:.3g} 1/s too fast for motor_lag"
+        elif margin < TUNE_PHASE_MARGIN and delayed_or_resonant(vehicle):
+            candidate.warning = (
+                f"position loop {position_gain:.3g} 1/s: phase margin {margin:.0f} deg < "
+                f"{TUNE_PHASE_MARGIN:g} deg against the vehicle's dead time and response"
+            )
         elif position_gain > rules.position_share * rate:
             candidate.warning = f"position loop {position_gain:.3g} 1/s too fast for {rate:g} Hz"
         return candidate
