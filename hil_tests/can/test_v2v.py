@@ -150,6 +150,8 @@ def test_v2v_delay_and_loss_keep_it_cooperative(platoon):
     assert 0.15 < lost / (lost + delivered) < 0.25
     ages = [node.v2v.leader_age for node in p.nodes.values()]
     assert min(ages) >= 0.1 - 1e-9 and max(ages) < 0.5
+    # relay="radio": the radios forward on reception, follower i's copy took i hops
+    assert [node.v2v.leader_hops for node in p.nodes.values()] == list(range(1, 11))
 
 
 def test_node_relay_costs_a_tick_per_hop(platoon):
@@ -193,7 +195,9 @@ def test_large_platoon_150_nodes_on_one_bus(request, tmp_path):
 
     buses = [bus() for _ in range(151)]
     states = tmp_path / "states.csv"
-    plant = CanPlant(config, buses[:1], lockstep=True, states_csv=states, record_every=10)
+    plant = CanPlant(
+        config, buses[:1], lockstep=True, states_csv=states, record_every=10, wait_timeout=10.0
+    )
     nodes = [
         CanNode(config, i, buses[i], lockstep=True, status_rate_hz=10.0) for i in range(1, 151)
     ]
@@ -209,10 +213,11 @@ def test_large_platoon_150_nodes_on_one_bus(request, tmp_path):
             b.shutdown()
     c = plant.counters
     assert c.commands == 150 * 2000 and not c.missing and c.late == 0
-    assert all(node.state == NodeState.ENGAGED and node.codec.rejected == 0 for node in nodes)
+    assert all(node.codec.rejected == 0 and node.callback_errors == 0 for node in nodes)
+    s = read_states(states)
+    assert np.all(s["state"][-1] == int(NodeState.ENGAGED))  # last status before the stop
     if not path.exists():
         pytest.skip(f"the bus part passed; the guarantees need {LARGE} (not written yet)")
-    s = read_states(states)
     assert_gaps_within(config, s["gap"])
     margins = funnel_margins(config, s["t"], s["gap"])
     worst = margins.min(axis=0)
