@@ -334,3 +334,17 @@ faults: [{kind: sensor_dropout, vehicle: 1, start: 0.2, duration: 0.3}]
     assert "fault0.sensor_dropout.vehicle=1" in text
     assert (out / "replay" / "run_00001_errors.png").exists()
     assert not (out / "results.parquet").exists()  # a replay runs nothing else
+
+
+def test_without_dask_one_clear_line(base, tmp_path, monkeypatch, capsys):
+    from ppc_embedded.sim import runner
+
+    def missing():
+        raise runner.MissingDependency(f"dask.distributed is not installed: {runner.INSTALL_HINT}")
+
+    monkeypatch.setattr(runner, "_distributed", missing)
+    assert campaign(base, "--campaign", campaign_file(tmp_path), "--out", tmp_path / "o") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == (
+        "ppc campaign: dask.distributed is not installed: pip install 'ppc-embedded[campaign]'"
+    )
