@@ -129,6 +129,7 @@ def test_each_run_config_is_the_base_with_the_draws(base, tmp_path):
         ("faults: [{kind: brakes, vehicle: 1, start: 0, duration: 1}]", "faults.0.kind"),
         ("faults: [{kind: sensor_dropout, vehicle: 12, start: 0, duration: 1}]", "1..10"),
         ("[1, 2]", "must be a mapping"),
+        ("parameters: {platoon.rate_hz.x: 1}", "parameters.platoon.rate_hz.x: rate_hz is 100.0"),
     ],
 )
 def test_bad_campaign_files_name_file_key_and_reason(base, tmp_path, text, message):

@@ -193,7 +193,10 @@ class Campaign:
         for path, draw in self.parameters.items():  # in order: platoon.vehicles before lists
             vehicles = (raw.get("platoon") or {}).get("vehicles")
             values[path] = draw.sample(rng, vehicles if isinstance(vehicles, int) else n)
-            _set_dotted(raw, path, values[path])
+            try:
+                _set_dotted(raw, path, values[path])
+            except ConfigError as exc:
+                raise ConfigError(f"{self.source}: parameters.{path}: {exc}") from None
         faults = []
         for k, spec in enumerate(self.faults):
             name = f"fault{k}.{spec.kind}"
@@ -234,7 +237,7 @@ def _set_dotted(raw: dict, path: str, value: Any) -> None:
         if child is None:
             child = node[name] = {}
         if not isinstance(child, dict):
-            raise ConfigError(f"{path}: {name} is not a mapping")
+            raise ConfigError(f"{name} is {child!r}, not a mapping")
         node = child
     node[key] = value
 
