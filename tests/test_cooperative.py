@@ -352,3 +352,35 @@ def test_channel_latency_grows_along_the_string_and_loss_and_outage():
 def test_v2v_spec_errors(paper_pf, values, key):
     with pytest.raises(ConfigError, match=f"simulation.v2v.{key}"):
         v2v_spec(paper_pf, values)
+
+
+def test_simulation_with_v2v_outage_flags_degrades_and_recovers(paper_pf):
+    from ppc_embedded.sim.engine import simulate
+
+    config = with_cooperative(
+        paper_pf.replace(vehicles=3).replace("simulation", duration=6.0),
+        leader_speed=1.0,
+        timeout=0.2,
+    )
+    v2v = V2VSpec(delay=0.05, lost_after=2.0, restored_at=4.0)
+    result = simulate(config, backend="batch", v2v=v2v, record_hz=100)
+    lost = (result.flags & int(LOST)) != 0
+    t = result.t
+    # the last message before the outage left at 1.94 s: lost once older than 0.2 s
+    assert not lost[(t > 0.5) & (t < 2.1)].any()
+    assert lost[(t > 2.2) & (t < 4.0)].all()  # degraded during the outage
+    assert not lost[t > 4.05].any()  # recovered
+    vehicles = simulate(config, backend="vehicles", v2v=v2v, record_hz=100)
+    np.testing.assert_allclose(vehicles.positions, result.positions, rtol=0, atol=1e-9)
+    assert (vehicles.flags == result.flags).all()
+
+
+def test_v2v_section_in_the_yaml_is_used(paper_pf):
+    from ppc_embedded.sim.engine import simulate
+
+    config = with_cooperative(
+        paper_pf.replace(vehicles=2).replace("simulation", duration=1.0, v2v={"lost_after": 0.0}),
+        leader_speed=1.0,
+    )
+    result = simulate(config, backend="batch", record_hz=100)
+    assert ((result.flags & int(LOST)) != 0).all()  # never received
