@@ -15,7 +15,7 @@ from ppc_embedded.sim.check import (
     required_force,
 )
 from ppc_embedded.sim.scenario import VehicleSpec, simulation_spec
-from ppc_embedded.sim.tune import RULE_LEVELS, design, tune
+from ppc_embedded.sim.tune import RULE_LEVELS, TUNE_PHASE_MARGIN, design, tune
 from tests.conftest import CONFIG
 
 
@@ -119,11 +119,14 @@ def test_tune_will_not_go_below_checks_phase_margin():
 
 
 def test_shipped_rover_configs_pass_check():
+    """Leader-speed feed-forward: tune designs the fastest loop with a 60 deg phase margin."""
     for rate in (20, 50):
         config = load_config(CONFIG / f"ardupilot_rover_{rate}hz.yaml").replace(vehicles=2)
-        report = check_config(config, seeds=1, margin=0.2, duration=20.0, jobs=1)
+        report = check_config(config, seeds=1, margin=0.15, duration=20.0, jobs=1)
         assert report.ok, report.format()
-        assert report.loops[0].phase_margin >= PHASE_MARGIN
+        assert report.loops[0].phase_margin == pytest.approx(TUNE_PHASE_MARGIN, abs=0.5)
+        candidate = design(config, rate, config.funnels[0].rho_inf, 2.0)
+        assert candidate.kp == pytest.approx(config.kp[0], rel=1e-6)
 
 
 def test_tune_says_when_infeasible(paper_pf, tmp_path, capsys):

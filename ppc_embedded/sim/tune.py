@@ -14,9 +14,13 @@ The documented search:
    at least ``TUNE_PHASE_MARGIN`` = 60 degrees against the vehicle's dead time and speed
    response, :func:`ppc_embedded.sim.check.phase_margin`, when the vehicle has a dead time or a
    second-order response; below check's 45 degrees a candidate is not even simulated). The
-   smallest ``rho_inf`` meeting these rules is found by bisection.
-   Three sets of shares (``RULE_LEVELS``, from aggressive to conservative) are tried and the
-   passing design with the smallest ``rho_inf`` wins.
+   smallest ``rho_inf`` meeting these rules is found by bisection. With a ``cooperative:``
+   speed feed-forward the funnel term carries only the rest of the leader's speed
+   (:func:`~ppc_embedded.sim.check.carried_share`); when the feed-forward carries all of it
+   (kinematic), ``kp`` gives the fastest position loop the rules allow at ``e = 0`` and
+   ``rho_inf`` starts at ``NOISE_FUNNEL`` sensor-noise deviations. Three sets of shares
+   (``RULE_LEVELS``, from aggressive to conservative) are tried and the passing design with
+   the smallest ``rho_inf`` wins.
 2. **Evidence by simulation** at the tick rate over ``--seeds`` vehicle draws, with the sensor
    noise: funnels held with ``--margin`` to spare, outputs within ``--u-max``/``--v-max``, gaps
    within limits. Failing candidates get a wider ``rho_inf`` (x 1.5) until one passes, then
@@ -38,6 +42,7 @@ from ppc_embedded.config import PlatoonConfig, load_config, parse_config
 from ppc_embedded.law import funnel_term
 from ppc_embedded.sim.check import (
     PHASE_MARGIN,
+    carried_share,
     delayed_or_resonant,
     funnel_slope,
     leader_envelope,
@@ -51,6 +56,7 @@ from ppc_embedded.sim.scenario import simulation_spec, with_sensor
 __all__ = ["Candidate", "add_arguments", "design", "run", "tune"]
 
 TUNE_PHASE_MARGIN = PHASE_MARGIN + 15.0  # degrees: what tune designs for (check accepts 45)
+NOISE_FUNNEL = 5.0  # with full feed-forward: rho_inf of at least this many noise deviations
 
 
 @dataclasses.dataclass(frozen=True)
@@ -98,6 +104,25 @@ def _with(config: PlatoonConfig, candidate: Candidate, rate: float, limit: float
     return parse_config(raw, config.source)
 
 
+def _fastest_position_gain(spec, rate: float, rules: Rules) -> float:
+    """The largest kinematic position loop gain [1/s] the rules allow: ``position_share`` of the
+    rate, ``gain * motor_lag <= 0.5`` (first order), ``TUNE_PHASE_MARGIN`` (bisection)."""
+    vehicle = spec.vehicle
+    high = rules.position_share * rate
+    if vehicle.response == "first":
+        high = min(high, 0.5 / vehicle.motor_lag)
+    if not delayed_or_resonant(vehicle):
+        return high
+    delay = loop_delay(spec, rate)
+    low = 0.0
+    for _ in range(60):
+        mid = 0.5 * (low + high)
+        low, high = (
+            (mid, high) if phase_margin(mid, vehicle, delay)[0] >= TUNE_PHASE_MARGIN else (low, mid)
+        )
+    return low
+
+
 def design(
     config: PlatoonConfig,
     rate: float,
@@ -115,8 +140,16 @@ def design(
     floor = rho_inf / max(m_lower, m_upper)
     carried = config.vehicles if config.architecture == "bd" else 1
     coupling = 4.0 if config.architecture == "bd" else 1.0
+    share = carried_share(config)
+    if share <= 0 and config.mode == "kinematic":  # feed-forward carries the leader's speed
+        position_gain = _fastest_position_gain(spec, rate, rules)
+        kp = position_gain / (coupling * funnel_slope(0.0, floor, m_lower, m_upper))
+        candidate = Candidate(rho_inf, kp, position_gain=position_gain)
+        if rho_inf < NOISE_FUNNEL * spec.sensor.noise:
+            candidate.warning = f"rho_inf < {NOISE_FUNNEL:g} sensor noise deviations"
+        return candidate
     xi = rules.operating * m_upper
-    kp = carried * v_top / funnel_term(xi, floor, m_lower, m_upper)
+    kp = carried * share * v_top / funnel_term(xi, floor, m_lower, m_upper)
     position_gain = coupling * kp * funnel_slope(xi, floor, m_lower, m_upper)
     candidate = Candidate(rho_inf, kp, position_gain=position_gain)
     if config.mode == "kinematic":
