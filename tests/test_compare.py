@@ -182,3 +182,14 @@ def test_plexe_cacc_needs_an_accurate_acceleration_loop():
     }
     assert not rows[0.0]["collision"] and rows[0.0]["min_gap"] > 3.0
     assert rows[0.15]["collision"]
+
+
+def test_v2v_delay_reaches_cooperative_ppc_configs():
+    large = CONFIG / "large_pf_100hz.yaml"
+    if not large.exists():
+        pytest.skip("config/large_pf_100hz.yaml (the core helper's) is not there")
+    rows = [
+        run_case(Case(PF_100HZ, f"ppc:{large}", "pf", 3, 100.0, 12.0, 10.0, 1, v2v_delay=delay))
+        for delay in (None, 0.3)
+    ]
+    assert rows[0]["E_ss"] != rows[1]["E_ss"]

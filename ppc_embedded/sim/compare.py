@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import itertools
 import math
 import os
@@ -30,6 +31,7 @@ from ppc_embedded.config import PlatoonConfig, load_config
 from ppc_embedded.sim.baseline import LAWS, LINEAR_GAINS, LinearBaseline
 from ppc_embedded.sim.engine import simulate
 from ppc_embedded.sim.metrics import Tracker
+from ppc_embedded.sim.v2v import v2v_spec
 
 __all__ = ["Case", "add_arguments", "comparison_config", "run", "run_case", "sigma_min_s"]
 
@@ -82,7 +84,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--v2v-delay",
         type=float,
-        help="V2V delay of CACC/Ploeg [s] (min 1 tick; default: the config's simulation.v2v)",
+        help="V2V delay of CACC, Ploeg and cooperative PPC configs [s] (min 1 tick; default: "
+        "each config's simulation.v2v)",
     )
     parser.add_argument(
         "--model-error",
@@ -169,7 +172,10 @@ def run_case(case: tuple) -> dict:
 
     # a time-headway law's errors are measured against its own policy: every tick recorded
     record_hz = config.rate_hz if method in LAWS and LAWS[method].headway else 10.0
-    result = simulate(config, t_s=case.t_s, controllers=factory, record_hz=record_hz)
+    v2v = None  # the same V2V delay for PPC's cooperative configs as for CACC and Ploeg
+    if case.v2v_delay is not None and factory is None:
+        v2v = dataclasses.replace(v2v_spec(config), delay=case.v2v_delay)
+    result = simulate(config, t_s=case.t_s, controllers=factory, record_hz=record_hz, v2v=v2v)
     m = result.metrics
     if laws and laws[0].headway:
         m = _metrics_with_headway(result, laws[0].headway, case.t_s)
