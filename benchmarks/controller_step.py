@@ -94,7 +94,7 @@ def main() -> None:
     for mode in ("dynamic", "kinematic"):
         config = large.replace(mode=mode)
         fresh = config.controller(1)
-        fresh.cooperate(1e9, 10.0, 0.5, 10.0, 0.5)  # never stale within the run
+        fresh.cooperate(1.0, 10.0, 0.5, 10.0, 0.5)  # the timed ticks are at t = 1: age 0
         lost = config.controller(1)  # never received: the degraded mode
         for name, controller in (("V2V fresh", fresh), ("V2V lost", lost)):
             ns = median_ns(controller.step, args.repeat, args.number)

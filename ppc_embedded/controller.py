@@ -498,11 +498,13 @@ class VehicleController:
     ) -> None:
         """Store V2V information valid at ``stamp`` (the sender's time, same base as ``step``).
 
-        NaN = not in this message: the stored value of that vehicle is kept. A speed is taken
-        when finite with ``|v| <= max_speed`` and ``stamp`` is finite and not older than what is
-        stored (late messages do not overwrite newer ones); its acceleration rides along when
-        finite with ``|a| <= max_accel``, else counts 0. A call that stores nothing while giving
-        a non-NaN value, or with a non-finite stamp, is counted in ``v2v_rejected``.
+        NaN = not in this message: the stored value of that vehicle is kept. Information
+        stamped more than the timeout ahead of ``step``'s t is discarded there (clock skew).
+        A speed is taken when finite with ``|v| <= max_speed`` and ``stamp`` is finite and not
+        older than what is stored (late messages do not overwrite newer ones); its acceleration
+        rides along when finite with ``|a| <= max_accel``, else counts 0. A call that stores
+        nothing while giving a non-NaN value, or with a non-finite stamp, is counted in
+        ``v2v_rejected``.
         """
         try:
             usable = -_INF < stamp < _INF
@@ -723,7 +725,9 @@ class VehicleController:
         flags = 0
         timeout = self._v2v_timeout
         age = t - self._predecessor_stamp
-        if age <= timeout:
+        if age < -timeout:  # stamped in the future (clock skew): discard, or it blocks others
+            self._predecessor_stamp = -_INF
+        if -timeout <= age <= timeout:
             predecessor = self._predecessor_speed
             predecessor_accel = self._predecessor_accel
         else:
@@ -747,7 +751,9 @@ class VehicleController:
                 predecessor = 0.0
         self._predecessor_estimate = predecessor
         age = t - self._leader_stamp
-        if age <= timeout:
+        if age < -timeout:
+            self._leader_stamp = -_INF
+        if -timeout <= age <= timeout:
             leader = extrapolated_speed(
                 self._leader_speed, self._leader_accel, age if age > 0.0 else 0.0, self._extrapolate
             )

@@ -204,6 +204,16 @@ def test_bad_messages_are_rejected_counted_and_change_nothing(args):
     assert c.v_ff == 3.0
 
 
+def test_future_stamped_information_is_discarded_and_does_not_block_newer_messages():
+    c = make(leader_speed=1.0, timeout=0.5)
+    c.cooperate(1e9, leader_speed=30.0)  # a sender's clock far ahead
+    c.step(1.0, 4.0, None, None)
+    assert c.status & LOST
+    c.cooperate(1.0, leader_speed=3.0)
+    c.step(1.01, 4.0, None, None)
+    assert not c.status & LOST and c.v_ff == 3.0
+
+
 def test_late_message_does_not_overwrite_a_newer_one_and_bad_accel_counts_zero():
     c = make(leader_speed=1.0)
     c.cooperate(1.0, leader_speed=3.0, leader_accel=1e6)

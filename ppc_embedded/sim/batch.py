@@ -134,7 +134,8 @@ class BatchController:
             )
         self.rate_gap = np.array(gaps, dtype=float)
         extrapolate = 1.0 if co.extrapolate else 0.0
-        fresh = t - self.predecessor_stamp <= co.timeout
+        fresh = np.abs(t - self.predecessor_stamp) <= co.timeout
+        self.predecessor_stamp[t - self.predecessor_stamp < -co.timeout] = -np.inf
         if co.fallback == "none":
             estimate = np.zeros(self.n)
         elif dt < np.inf:
@@ -148,7 +149,8 @@ class BatchController:
         self.predecessor_estimate = predecessor
         lost = ~fresh if co.needs_predecessor else np.zeros(self.n, dtype=bool)
         age = t - self.leader_stamp
-        fresh = age <= co.timeout
+        fresh = np.abs(age) <= co.timeout
+        self.leader_stamp[age < -co.timeout] = -np.inf
         age = np.clip(age, 0.0, co.timeout)
         leader = np.where(
             fresh,
