@@ -1,7 +1,9 @@
 """Many independent runs on ``dask.distributed``: a LocalCluster on this machine or a scheduler.
 
-:func:`run_many` is the one engine behind ``ppc campaign`` (and the seed runs of ``ppc check``,
-``ppc tune``, ``ppc compare``). What it promises:
+:func:`run_many` is the engine of ``ppc campaign``, meant for every batch of independent
+simulations (the seed runs of ``ppc check`` and ``ppc tune``, the cases of ``ppc compare``). To
+share one cluster between several calls, start it once: ``with local_cluster(2) as cluster:
+run_many(..., scheduler=cluster.scheduler_address)``. What it promises:
 
 * every item gives exactly one :class:`Result`, in the order of ``items``: an exception raised
   by ``function`` becomes that item's failed Result with the error text (it is not retried: a
