@@ -31,17 +31,16 @@ def always_die(_: object) -> None:
     os._exit(1)
 
 
-def test_every_item_gives_one_result_in_order_and_an_exception_is_a_failed_row():
+def test_every_item_gives_one_result_in_order_and_an_exception_is_a_failed_row(capsys):
     seen: list[Result] = []
-    results = run_many(
-        math.sqrt, [4.0, -1.0, 9.0], workers=2, progress=False, on_result=seen.append
-    )
+    results = run_many(math.sqrt, [4.0, -1.0, 9.0], workers=2, on_result=seen.append)
     assert [r.index for r in results] == [0, 1, 2]
     assert [r.value for r in results] == [2.0, None, 3.0]
     assert [r.ok for r in results] == [True, False, True]
     assert results[1].error.startswith("ValueError: math domain error")
     assert sorted(r.index for r in seen) == [0, 1, 2]
     assert all(r.attempts == 1 for r in results)
+    assert "runs 3/3 done (1 failed)" in capsys.readouterr().err  # the progress line
 
 
 def test_a_run_that_kills_its_worker_is_run_again(tmp_path):
