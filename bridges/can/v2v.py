@@ -145,9 +145,7 @@ class V2VLink:
         if speed is not None and math.isfinite(speed):
             accel = (speed - self._speed) / (t - self._speed_t) if t > self._speed_t else 0.0
             self._speed, self._speed_t = speed, t
-            frames.append(
-                V2VState(self.vehicle, speed, accel if accel == accel else 0.0, stamp_ms(now))
-            )
+            frames.append(V2VState(self.vehicle, speed, accel, stamp_ms(now)))
         else:
             self._speed = self._speed_t = math.nan
         if relay is not None:
