@@ -78,6 +78,7 @@ from bridges.runtime import Shutdown, Ticker
 from ppc_embedded import PlatoonConfig, load_config
 from ppc_embedded.sim.models import RangeSensor, build_plant
 from ppc_embedded.sim.scenario import SimulationSpec, simulation_spec
+from ppc_embedded.sim.v2v import KEYS as V2V_KEYS
 from ppc_embedded.sim.v2v import Channel, V2VSpec, v2v_spec
 
 __all__ = ["RELAYS", "CanPlant", "Dropout", "Faults", "add_arguments", "run", "v2v_from_args"]
@@ -508,7 +509,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def v2v_from_args(config: PlatoonConfig, args: argparse.Namespace) -> V2VSpec:
     """The config's ``simulation.v2v`` with the ``--v2v-*`` options on top (validated alike)."""
     values = dict((config.raw.get("simulation") or {}).get("v2v") or {})
-    for key in ("delay", "hop_delay", "loss", "lost_after", "restored_at"):
+    for key in V2V_KEYS:
         value = getattr(args, f"v2v_{key}")
         if value is not None:
             values[key] = value
