@@ -106,6 +106,14 @@ def test_without_a_file_a_campaign_draws_vehicles_only(base):
     assert campaign.case(3).config().raw["simulation"]["leader"] == {"profile": "paper"}
 
 
+def test_v2v_keys_are_drawn_like_any_other(base, tmp_path):
+    text = "parameters: {simulation.v2v.lost_after: {uniform: [20, 100]}}"
+    case = load_campaign(load_config(base), campaign_file(tmp_path, text)).case(1)
+    lost = case.config().raw["simulation"]["v2v"]["lost_after"]
+    assert lost == case.values["simulation.v2v.lost_after"]
+    assert 20 <= lost <= 100
+
+
 def test_each_run_config_is_the_base_with_the_draws(base, tmp_path):
     case = load_campaign(load_config(base), campaign_file(tmp_path)).case(1)
     config = case.config()
@@ -130,6 +138,7 @@ def test_each_run_config_is_the_base_with_the_draws(base, tmp_path):
         ("faults: [{kind: sensor_dropout, vehicle: 12, start: 0, duration: 1}]", "1..10"),
         ("[1, 2]", "must be a mapping"),
         ("parameters: {platoon.rate_hz.x: 1}", "parameters.platoon.rate_hz.x: rate_hz is 100.0"),
+        ("parameters: {simulation.v2v.nope: 1}", "simulation.v2v.nope: unknown key"),
     ],
 )
 def test_bad_campaign_files_name_file_key_and_reason(base, tmp_path, text, message):
