@@ -64,6 +64,7 @@ simulation:
   sensor:
     rate_hz: 20
     noise: 0.01
+    max_range: 8.0
 cooperative:
   leader_speed: 1.0
   fallback: hold

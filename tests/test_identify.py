@@ -164,3 +164,29 @@ def test_bad_logs_are_config_errors(tmp_path, content, message):
         identify.read_recording(tmp_path / "missing.csv")
     with pytest.raises(ConfigError, match="no such file"):
         identify.read_recording(tmp_path / "missing.tlog")
+
+
+def test_live_step_test_against_the_emulated_ardupilot():
+    """``ppc identify mavlink``: refuses to arm without --arm, then steps, stops and fits."""
+    from bridges.mavlink.autopilot import RoverParams
+    from bridges.mavlink.plant import MavlinkRoverPlant
+    from ppc_embedded.config import load_config
+
+    config = load_config(ROOT / "config" / "ardupilot_rover_20hz.yaml").replace(vehicles=1)
+    ready = RoverParams(wp_speed=2.0, init_time=0.0, position_time=0.0)
+    plant = MavlinkRoverPlant(config, clock="realtime", params=ready)
+    plant.start()
+    try:
+        url = plant.urls[0]
+        options = dict(steps=(0.6,), hold=3.0, max_speed=1.0, max_distance=20.0, log=len)
+        with pytest.raises(identify.StepTestFault, match="pass --arm"):
+            identify.step_test(url, arm=False, **options)
+        with pytest.raises(identify.StepTestFault, match="max-distance"):
+            identify.step_test(url, arm=True, **{**options, "max_distance": 0.3})
+        recording = identify.step_test(url, arm=True, **options)
+    finally:
+        plant.stop()
+    assert set(recording.command) == {0.0, 0.6}
+    assert 0.5 < recording.speed.max() < 1.0 and abs(recording.speed[-1]) < 0.1
+    (fit,) = identify.identify(recording, structures=("second-stop",), generations=15)
+    assert fit.rms < 0.08  # wall-clock stamps of a real-time plant on a loaded machine

@@ -19,8 +19,14 @@ grid's multiples up to ``--max-dead-time``, the continuous parameters by differe
 compete: first order (``motor_lag``), second order (``natural_frequency``, ``damping``,
 ``lead_time``) and second order stopping at a zero set-point, each with ``max_accel`` and
 ``max_decel``; the smallest residual wins (a simpler structure within 10% of it wins
-instead). Output: the ``simulation.vehicle`` YAML with every
-structure's residual as comments (``--out``, else stdout) and a PNG of measured vs model.
+instead). Output: the ``simulation.vehicle`` YAML with every structure's residual as comments
+(``--out``, else stdout) and a PNG of measured vs model.
+
+``ppc identify mavlink --url URL [--arm]`` records the log itself (:func:`step_test`, pymavlink):
+GUIDED, armed only with ``--arm``, speed steps (``--steps``, each ``--hold`` s, bounded by
+``--step-max-speed``) as body-frame velocity set-points at 20 Hz; it stops with zero set-points
+(and disarms what it armed) at the end, on a lost heartbeat, a mode or arming change, more than
+``--max-distance`` travelled, an overspeed, or Ctrl-C.
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ import argparse
 import csv
 import dataclasses
 import math
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,12 +49,14 @@ __all__ = [
     "STRUCTURES",
     "Fit",
     "Recording",
+    "StepTestFault",
     "add_arguments",
     "identify",
     "read_csv",
     "read_recording",
     "read_tlog",
     "run",
+    "step_test",
     "vehicle_yaml",
 ]
 
@@ -201,6 +210,163 @@ def read_tlog(path: str | Path) -> Recording:
     finally:
         log.close()
     return _finite_rows(t, commands, speeds, source)
+
+
+GUIDED = 15  # ArduPilot Rover custom mode
+FORWARD_VELOCITY = 3527  # type_mask: vx, vy, vz used (yaw and yaw rate ignored), as the node
+
+
+class StepTestFault(RuntimeError):
+    """The live step test stopped before its end (the reason is the message)."""
+
+
+def step_test(
+    url: str,
+    *,
+    steps: tuple[float, ...],
+    hold: float,
+    arm: bool,
+    max_speed: float,
+    max_distance: float,
+    rate: float = 20.0,
+    deadline: float = 30.0,
+    log=print,
+) -> Recording:
+    """Speed steps over MAVLink (pymavlink): GUIDED (and armed only with ``arm``), each of
+    ``steps`` [m/s] held ``hold`` s between zero set-points, body-frame velocity set-points at
+    ``rate``. Stops (zero set-points, then disarm if it armed) at the end, on any fault (lost
+    heartbeat, mode or arming change, ``max_distance`` travelled, speed above ``max_speed`` +
+    0.5 m/s) and on Ctrl-C; a fault raises :class:`StepTestFault` after the stop."""
+    from pymavlink import mavutil
+
+    if not all(0 <= step <= max_speed for step in steps):
+        raise ConfigError(f"--steps must lie in [0, --max-speed {max_speed:g}], got {steps}")
+    conn = mavutil.mavlink_connection(url, source_system=255, source_component=190)
+    mav = conn.mav
+    state = {"armed": False, "mode": -1, "heartbeat": -math.inf, "yaw": math.nan, "beat": -9.0}
+    rows: list[tuple[float, float, float]] = []
+    origin: list[float] = []
+    start = time.monotonic()
+
+    def now() -> float:
+        return time.monotonic() - start
+
+    def beat() -> None:  # a ground station's 1 Hz heartbeat (udpin peers answer to it)
+        if now() - state["beat"] >= 1.0:
+            mav.heartbeat_send(
+                mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0
+            )
+            state["beat"] = now()
+
+    def pump(command: float | None = None) -> None:
+        beat()
+        while (msg := conn.recv_match(blocking=False)) is not None:
+            kind = msg.get_type()
+            if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
+                state["armed"] = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+                state["mode"], state["heartbeat"] = msg.custom_mode, now()
+                state["system"] = msg.get_srcSystem()
+            elif kind == "ATTITUDE":
+                state["yaw"] = msg.yaw
+            elif kind == "LOCAL_POSITION_NED" and command is not None:
+                if not origin:
+                    origin[:] = [msg.x, msg.y]
+                yaw = state["yaw"]
+                speed = msg.vx * math.cos(yaw) + msg.vy * math.sin(yaw)
+                rows.append((now(), command, speed))
+                if math.hypot(msg.x - origin[0], msg.y - origin[1]) > max_distance:
+                    raise StepTestFault(f"travelled more than --max-distance {max_distance:g} m")
+                if abs(speed) > max_speed + 0.5:
+                    raise StepTestFault(f"speed {speed:.2f} m/s above --max-speed + 0.5")
+
+    def command_long(command: int, *params: float) -> None:
+        values = list(params) + [0.0] * (7 - len(params))
+        mav.command_long_send(conn.target_system, conn.target_component, command, 0, *values)
+
+    def setpoint(vx: float) -> None:
+        mav.set_position_target_local_ned_send(
+            round(1000 * now()),
+            conn.target_system,
+            conn.target_component,
+            mavutil.mavlink.MAV_FRAME_BODY_NED,
+            FORWARD_VELOCITY,
+            0,
+            0,
+            0,
+            vx,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+
+    def until(condition, what: str, request) -> None:
+        """Repeat ``request`` every 1.5 s until ``condition()`` (heartbeats tell), or fail."""
+        end, next_try = now() + deadline, now()
+        while not condition():
+            if now() > end:
+                raise StepTestFault(f"{what}: not accepted within {deadline:g} s")
+            if now() >= next_try:
+                request()
+                next_try = now() + 1.5
+            pump()
+            time.sleep(0.02)
+
+    armed_here = False
+    try:
+        while state["heartbeat"] < 0:
+            if now() > 5.0:
+                raise StepTestFault(f"no heartbeat from {url} within 5 s")
+            pump()
+            time.sleep(0.02)
+        conn.target_system, conn.target_component = state["system"], 1
+        for message in (mavutil.mavlink.MAVLINK_MSG_ID_ATTITUDE, 32):  # 32: LOCAL_POSITION_NED
+            command_long(mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message, 1e6 / rate)
+        until(
+            lambda: state["mode"] == GUIDED,
+            "GUIDED",
+            lambda: command_long(
+                mavutil.mavlink.MAV_CMD_DO_SET_MODE,
+                mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                GUIDED,
+            ),
+        )
+        if not state["armed"]:
+            if not arm:
+                raise StepTestFault("the vehicle is disarmed: pass --arm to arm it")
+            until(
+                lambda: state["armed"],
+                "arming",
+                lambda: command_long(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1),
+            )
+            armed_here = True
+        log(f"armed in GUIDED; steps {steps} m/s, {hold:g} s each")
+        profile = [0.0] + [x for step in steps for x in (step, 0.0)]
+        period = 1.0 / rate
+        for k in range(round(len(profile) * hold * rate)):
+            command = profile[int(k * period / hold)]
+            setpoint(command)
+            while now() < (k + 1) * period:
+                pump(command)
+                if now() - state["heartbeat"] > 2.0:
+                    raise StepTestFault("heartbeat lost for 2 s")
+                if not state["armed"] or state["mode"] != GUIDED:
+                    raise StepTestFault("the vehicle left GUIDED or disarmed")
+                time.sleep(0.002)
+    except KeyboardInterrupt:
+        raise StepTestFault("interrupted (Ctrl-C)") from None
+    finally:
+        for _ in range(round(rate)):  # a second of zero set-points, then disarm what we armed
+            setpoint(0.0)
+            time.sleep(1.0 / rate)
+        if armed_here:
+            command_long(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        conn.close()
+    t, command, speed = zip(*rows, strict=True) if rows else ((), (), ())
+    return _finite_rows(t, command, speed, url)
 
 
 def read_recording(path: str | Path, columns=("t", "cmd_vx", "vx_body"), vehicle=None):
@@ -384,7 +550,17 @@ def plot_fit(fit: Fit, recording: Recording, path: Path) -> Path:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("log", help="CSV (t, command, speed; or a node --csv) or MAVLink .tlog")
+    parser.add_argument(
+        "log", help="CSV (t, command, speed; or a node --csv), MAVLink .tlog, or 'mavlink'"
+    )
+    live = parser.add_argument_group("live step test (LOG = mavlink)")
+    live.add_argument("--url", help="pymavlink connection, e.g. udpout:127.0.0.1:14550")
+    live.add_argument("--arm", action="store_true", help="arm the vehicle (else it must be)")
+    live.add_argument("--steps", default="0.5,1.0", help="speed steps [m/s], comma-separated")
+    live.add_argument("--hold", type=float, default=5.0, help="s per step and per pause")
+    live.add_argument("--step-max-speed", type=float, default=1.0, help="bound [m/s]")
+    live.add_argument("--max-distance", type=float, default=20.0, help="bound [m]")
+    live.add_argument("--record", type=Path, help="write the step test's t,cmd_vx,vx_body CSV")
     parser.add_argument(
         "--columns", default="t,cmd_vx,vx_body", help="CSV columns: time,command,speed"
     )
@@ -404,7 +580,31 @@ def run(args: argparse.Namespace) -> int:
     columns = tuple(name.strip() for name in args.columns.split(","))
     if len(columns) != 3:
         raise ConfigError(f"--columns: expected time,command,speed, got {args.columns!r}")
-    recording = read_recording(args.log, columns, args.vehicle)
+    if args.log == "mavlink":
+        if not args.url:
+            raise ConfigError("identify mavlink needs --url")
+        try:
+            recording = step_test(
+                args.url,
+                steps=tuple(float(x) for x in args.steps.split(",")),
+                hold=args.hold,
+                arm=args.arm,
+                max_speed=args.step_max_speed,
+                max_distance=args.max_distance,
+            )
+        except StepTestFault as exc:
+            print(f"step test stopped: {exc}")
+            return 1
+        if args.record:
+            np.savetxt(
+                args.record,
+                np.column_stack([recording.t, recording.command, recording.speed]),
+                delimiter=",",
+                header="t,cmd_vx,vx_body",
+                comments="",
+            )
+    else:
+        recording = read_recording(args.log, columns, args.vehicle)
     fits = identify(
         recording,
         structures=tuple(s.strip() for s in args.structures.split(",")),
@@ -418,6 +618,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {args.out}")
     else:
         print(text, end="")
-    plot = args.plot or Path(args.log).with_suffix(".identified.png")
+    plot = args.plot or Path(
+        "mavlink-step-test.png"
+        if args.log == "mavlink"
+        else Path(args.log).with_suffix(".identified.png")
+    )
     print(f"plot {plot_fit(fits[0], recording, plot)}")
     return 0
