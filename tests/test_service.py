@@ -203,8 +203,11 @@ def test_a_real_node_process_notifies_ready_pings_stops_pinging_when_stalled(not
         assert receive(sock) == ["WATCHDOG=1"]  # on time again
         process.send_signal(signal.SIGTERM)
         messages = []
-        while "STOPPING=1" not in messages:
+        for _ in range(200):  # bounded: at most 200 watchdog pings before STOPPING=1
             messages = receive(sock)
+            if "STOPPING=1" in messages:
+                break
+        assert "STOPPING=1" in messages
         assert process.wait(20.0) == 0
     finally:
         if process.poll() is None:
