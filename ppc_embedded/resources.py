@@ -29,7 +29,8 @@ def shipped_configs() -> list[str]:
 
 
 def copy_config(name: str, destination: str | Path) -> list[Path]:
-    """Copy shipped config ``name`` (with or without ``.yaml``) and its verdict record.
+    """Copy shipped config ``name`` (with or without ``.yaml``), its verdict record and the shipped
+    files it names (a leader profile CSV).
 
     ``destination`` is a directory or a ``.yaml`` file name; existing files are not overwritten.
     Returns the files written. The record still matches the copy: it depends on the content only.
@@ -47,12 +48,25 @@ def copy_config(name: str, destination: str | Path) -> list[Path]:
     pairs = [(source, target)]
     if record_path(source).exists():
         pairs.append((record_path(source), record_path(target)))
+    for companion in _companions(load_config(source).raw):
+        pairs.append((shipped_path(companion), target.with_name(companion)))
     for _, written in pairs:
         if written.exists():
             raise ConfigError(f"{written}: exists already (not overwritten)")
     for original, written in pairs:
         shutil.copyfile(original, written)
     return [written for _, written in pairs]
+
+
+def _companions(value: object) -> list[str]:
+    """Shipped files a config names by a relative path (e.g. a leader profile CSV)."""
+    if isinstance(value, dict):
+        return [name for item in value.values() for name in _companions(item)]
+    if isinstance(value, list):
+        return [name for item in value for name in _companions(item)]
+    if isinstance(value, str) and "/" not in value and not value.endswith(".yaml"):
+        return [value] if shipped_path(value).is_file() else []
+    return []
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -60,6 +60,12 @@ def test_copy_brings_the_verdict_record_which_still_verifies(tmp_path):
     assert verify_verdict(load_config(tmp_path / "robot.yaml")).ok
 
 
+def test_copy_brings_the_files_the_config_names(tmp_path):
+    written = copy_config("ardupilot_rover_20hz", tmp_path)
+    assert "ardupilot_rover_leader.csv" in [p.name for p in written]
+    assert load_config(tmp_path / "ardupilot_rover_20hz.yaml").raw["simulation"]["leader"]
+
+
 def test_copy_never_overwrites_and_names_unknown_configs(tmp_path):
     copy_config("paper_pf_100hz", tmp_path)
     with pytest.raises(ConfigError, match="exists already"):
