@@ -711,7 +711,7 @@ class VehicleController:
         Updates the range-rate estimate on each fresh gap sample (the fallback's input).
         """
         dt = t - self._last_t
-        if fresh_gap:
+        if fresh_gap and self._range_rate_fallback:  # only that fallback uses the range rate
             gap_dt = t - self._rate_t
             if gap_dt > 0.0 and self._rate_gap == self._rate_gap:
                 self._range_rate = low_pass(
