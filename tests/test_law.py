@@ -79,3 +79,27 @@ def test_law_vectorises_with_numpy():
         law.funnel_margin(xi, 0.15, 0.45, xp=np),
         [law.funnel_margin(float(x), 0.15, 0.45) for x in xi],
     )
+
+
+def test_cooperative_terms_by_hand_and_vectorised():
+    assert law.extrapolated_speed(10.0, 2.0, 0.25, 1.0) == 10.5
+    assert law.extrapolated_speed(10.0, 2.0, 0.25, 0.0) == 10.0
+    assert law.cooperative_feedforward(20.0, 10.0, 0.75, 0.25) == 17.5
+    assert law.cooperative_feedforward(1.5, 0.5, 1000.0, 0.0) == 1500.0
+    speeds = np.array([0.0, 5.0, 20.0])
+    np.testing.assert_array_equal(
+        law.cooperative_feedforward(speeds, speeds[::-1], 0.5, 0.5), [10.0, 5.0, 10.0]
+    )
+
+
+def test_low_pass_step_response_and_limits():
+    # y + dt/(tau+dt) (x - y): one step of dt = 0.01 with tau = 0.09 moves 10 % of the way
+    assert law.low_pass(1.0, 2.0, 0.01, 0.09) == pytest.approx(1.1, rel=1e-15)
+    assert law.low_pass(1.0, 2.0, 0.01, 0.0) == 2.0  # no filter: the input
+    y = 0.0
+    for _ in range(1000):  # 10 s with tau = 1 s: within exp(-10)-ish of the input
+        y = law.low_pass(y, 1.0, 0.01, 1.0)
+    assert 1.0 - y == pytest.approx(math.pow(1 / 1.01, 1000), rel=1e-9)
+    np.testing.assert_allclose(
+        law.low_pass(np.zeros(2), np.array([1.0, -1.0]), 0.01, 0.09), [0.1, -0.1], rtol=1e-15
+    )
