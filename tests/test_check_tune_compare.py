@@ -144,3 +144,32 @@ def test_tune_says_when_infeasible(paper_pf, tmp_path, capsys):
     )
     assert code == 1 and "infeasible" in capsys.readouterr().out
     assert not (tmp_path / "x.yaml").exists()
+
+
+def test_seed_runs_on_dask_equal_the_in_process_runs():
+    import dataclasses
+
+    from ppc_embedded.sim.check import simulate_seeds
+    from ppc_embedded.sim.scenario import simulation_spec
+
+    config = load_config(CONFIG / "ir_robots_50hz.yaml")
+    spec = dataclasses.replace(simulation_spec(config), duration=2.0)
+    assert simulate_seeds(config, spec, 2, jobs=2) == simulate_seeds(config, spec, 2, jobs=1)
+
+
+def test_check_writes_the_record_a_node_verifies_and_an_edit_invalidates_it(tmp_path, capsys):
+    from ppc_embedded.verdict import record_path, verify_verdict
+
+    path = tmp_path / "robots.yaml"
+    text = (CONFIG / "ir_robots_50hz.yaml").read_text().replace("duration: 18.0", "duration: 3.0")
+    path.write_text(text)
+    assert main(["check", str(path), "--seeds", "1", "--jobs", "1"]) == 0
+    assert "verdict record:" in capsys.readouterr().out
+    assert record_path(path).exists()
+    assert verify_verdict(load_config(path)).ok
+    path.write_text(text.replace("input_timeout: 0.2", "input_timeout: 0.3"))
+    assert not verify_verdict(load_config(path)).ok
+    # a check at another rate is not a verdict on this file: no record is written
+    record_path(path).unlink()
+    main(["check", str(path), "--seeds", "1", "--jobs", "1", "--rate", "40"])
+    assert not record_path(path).exists()

@@ -34,8 +34,8 @@ import argparse
 import dataclasses
 import json
 import math
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -319,15 +319,22 @@ def simulate_seed(job: tuple) -> dict:
 
 
 def simulate_seeds(
-    config: PlatoonConfig, spec: SimulationSpec, seeds: int, jobs: int = 1
+    config: PlatoonConfig,
+    spec: SimulationSpec,
+    seeds: int,
+    jobs: int = 1,
+    scheduler: str | None = None,
 ) -> list[dict]:
-    """:func:`simulate_seed` for seeds ``spec.seed .. spec.seed + seeds - 1``, over ``jobs``
-    processes."""
+    """:func:`simulate_seed` for seeds ``spec.seed .. spec.seed + seeds - 1``: in this process
+    (``jobs <= 1``), else on Dask (:func:`ppc_embedded.sim.runner.run_many`: a LocalCluster of
+    ``jobs`` workers, or ``scheduler``)."""
     work = [(config, spec, spec.seed + k) for k in range(seeds)]
-    if jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            return list(pool.map(simulate_seed, work))
-    return [simulate_seed(job) for job in work]
+    if jobs <= 1 and scheduler is None:
+        return [simulate_seed(job) for job in work]
+    from ppc_embedded.sim.runner import run_many, values_or_raise
+
+    results = run_many(simulate_seed, work, scheduler=scheduler, workers=jobs, progress=False)
+    return values_or_raise(results, lambda index: f"seed {work[index][2]}")
 
 
 def check_config(
@@ -338,6 +345,7 @@ def check_config(
     duration: float | None = None,
     simulate: bool = True,
     jobs: int = 1,
+    scheduler: str | None = None,
 ) -> CheckReport:
     """Estimate and (optionally) simulate ``config`` at its ``rate_hz``; see the module doc."""
     spec = simulation_spec(config)
@@ -360,7 +368,7 @@ def check_config(
                 "(simulation.vehicle): it rings and loses the funnel; lower kp or widen rho_inf"
             )
     if simulate:
-        report.simulated = simulate_seeds(config, spec, seeds, jobs)
+        report.simulated = simulate_seeds(config, spec, seeds, jobs, scheduler)
         for run in report.simulated:
             if not run["held"]:
                 report.reasons.append(
@@ -403,7 +411,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--duration", type=float, help="simulated time [s] (default: config)")
     parser.add_argument("--no-sim", action="store_true", help="estimate only")
-    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--jobs", type=int, default=2, help="Dask workers on this machine")
+    parser.add_argument(
+        "--scheduler", help="run the seeds on this Dask scheduler (tcp://HOST:PORT)"
+    )
+    parser.add_argument(
+        "--record",
+        type=Path,
+        help="verdict record to write (default: NAME.verdict.json beside the config; only when "
+        "the config is checked as it is: no --rate, --duration or --no-sim)",
+    )
     parser.add_argument("--json", action="store_true")
 
 
@@ -418,6 +435,26 @@ def run(args: argparse.Namespace) -> int:
         duration=args.duration,
         simulate=not args.no_sim,
         jobs=args.jobs,
+        scheduler=args.scheduler,
     )
     print(json.dumps(report.as_dict(), indent=2) if args.json else report.format())
+    as_is = not (args.rate or args.duration or args.no_sim)
+    if args.record is not None or as_is:
+        print(f"verdict record: {record_report(config, report, args.record)}")
     return 0 if report.ok else 1
+
+
+def record_report(config: PlatoonConfig, report: CheckReport, path: Path | None = None) -> Path:
+    """The start-up record (:mod:`ppc_embedded.verdict`) of a simulated check of ``config``."""
+    from ppc_embedded.verdict import write_verdict
+
+    runs = report.simulated
+    return write_verdict(
+        config,
+        ok=report.ok,
+        rate_hz=config.rate_hz,
+        margins=[run["margin"] for run in runs],
+        seeds=[run["seed"] for run in runs],
+        evidence=f"ppc check, {len(runs)} seeds",
+        path=path,
+    )

@@ -21,7 +21,6 @@ import itertools
 import math
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import NamedTuple
 
@@ -93,7 +92,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=0.15,
         help="relative error of the baselines' mass and drag model (feedback linearisation)",
     )
-    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    parser.add_argument(
+        "--jobs", type=int, default=os.cpu_count() or 1, help="Dask workers on this machine"
+    )
+    parser.add_argument(
+        "--scheduler", help="run the cases on this Dask scheduler (tcp://HOST:PORT)"
+    )
     parser.add_argument("--out", type=Path, default=Path("out/compare"))
     parser.add_argument(
         "--tune-baseline",
@@ -228,7 +232,7 @@ def run(args: argparse.Namespace) -> int:
     if args.tune_baseline:
         return tune_baseline(args)
     started = time.perf_counter()
-    rows = _run_all(cases_of(args), args.jobs)
+    rows = _run_all(cases_of(args), args.jobs, args.scheduler)
     args.out.mkdir(parents=True, exist_ok=True)
     _write_csv(rows, args.out / "compare.csv")
     print(format_table(rows, args))
@@ -238,19 +242,27 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_all(cases: list[tuple], jobs: int) -> list[dict]:
-    rows = []
-    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
-        for row in pool.map(run_case, cases):
-            print(
-                f"  {_label(row):22s} N={row['N']:<4d} "
-                f"E_ts={row['E_ts']:.4g} E_ss={row['E_ss']:.4g} "
-                f"{_verdict(row)} "
-                f"({row['wall_s']:.0f} s)",
-                flush=True,
-            )
-            rows.append(row)
-    return rows
+def _run_all(cases: list[tuple], jobs: int, scheduler: str | None = None) -> list[dict]:
+    """Every case on Dask (:func:`ppc_embedded.sim.runner.run_many`), a line per finished run."""
+    from ppc_embedded.sim.runner import run_many, values_or_raise
+
+    def show(result) -> None:
+        if not result.ok:
+            print(f"  case {cases[result.index]}: FAILED {result.error}", flush=True)
+            return
+        row = result.value
+        print(
+            f"  {_label(row):22s} N={row['N']:<4d} "
+            f"E_ts={row['E_ts']:.4g} E_ss={row['E_ss']:.4g} "
+            f"{_verdict(row)} "
+            f"({row['wall_s']:.0f} s)",
+            flush=True,
+        )
+
+    results = run_many(
+        run_case, cases, scheduler=scheduler, workers=jobs, progress=False, on_result=show
+    )
+    return values_or_raise(results, lambda index: f"case {cases[index]}")
 
 
 def _label(row: dict) -> str:
@@ -353,7 +365,7 @@ def tune_baseline(args: argparse.Namespace) -> int:
             for kp in grid_kp
             for kv in grid_kv
         ]
-        rows = _run_all(cases, args.jobs)
+        rows = _run_all(cases, args.jobs, args.scheduler)
         ok = [r for r in rows if r["gaps_within_limits"] and r["max_abs_u"] <= 30e3] or rows
         best = min(ok, key=lambda r: r["E_ts"] + r["E_ss"])
         print(

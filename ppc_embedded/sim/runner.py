@@ -15,7 +15,7 @@ run_many(..., scheduler=cluster.scheduler_address)``. What it promises:
 * Ctrl-C cancels every pending run, closes the client and the cluster it started, and
   re-raises ``KeyboardInterrupt`` (results already passed to ``on_result`` are kept by the
   caller);
-* the local cluster listens on 127.0.0.1 only, without a dashboard, one single-threaded worker
+* the local cluster listens on 127.0.0.1 only, its HTTP status page included, one single-threaded worker
   process per core (``workers``).
 
 With ``scheduler="tcp://HOST:8786"`` the workers of that cluster run the items; they need this
@@ -24,17 +24,18 @@ package (and the function's module) importable, the same version as the caller.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
 import sys
 import time
 import traceback
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["MissingDependency", "Result", "run_many"]
+__all__ = ["MissingDependency", "Result", "run_many", "shared_scheduler", "values_or_raise"]
 
 INSTALL_HINT = "pip install 'ppc-embedded[campaign]'"
 
@@ -128,16 +129,38 @@ def _clock(seconds: float) -> str:
 
 
 def local_cluster(workers: int | None = None):
-    """A LocalCluster of ``workers`` single-threaded processes on 127.0.0.1, no dashboard."""
+    """A LocalCluster of ``workers`` single-threaded processes, all on 127.0.0.1."""
     distributed = _distributed()
     return distributed.LocalCluster(
         n_workers=max(1, workers or os.cpu_count() or 1),
         threads_per_worker=1,
         processes=True,
         host="127.0.0.1",
-        dashboard_address=None,
+        dashboard_address="127.0.0.1:0",  # None would still bind :8787; its HTTP server stays local
         silence_logs=logging.ERROR,
     )
+
+
+@contextlib.contextmanager
+def shared_scheduler(workers: int, scheduler: str | None = None) -> Iterator[str | None]:
+    """The scheduler address that several :func:`run_many` calls can share.
+
+    ``scheduler`` as given; else a LocalCluster of ``workers`` processes for the duration of the
+    ``with`` block; ``None`` for ``workers <= 1`` (callers then run in this process).
+    """
+    if scheduler is not None or workers <= 1:
+        yield scheduler
+        return
+    with local_cluster(workers) as cluster:
+        yield cluster.scheduler_address
+
+
+def values_or_raise(results: list[Result], describe: Callable[[int], str]) -> list[Any]:
+    """The values of ``results``; a failed one raises RuntimeError naming ``describe(index)``."""
+    for result in results:
+        if not result.ok:
+            raise RuntimeError(f"{describe(result.index)}: {result.error}")
+    return [result.value for result in results]
 
 
 def run_many(

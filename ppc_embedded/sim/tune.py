@@ -52,6 +52,7 @@ from ppc_embedded.sim.check import (
     simulate_seeds,
 )
 from ppc_embedded.sim.scenario import simulation_spec, with_sensor
+from ppc_embedded.verdict import write_verdict
 
 __all__ = ["Candidate", "add_arguments", "design", "run", "tune"]
 
@@ -238,22 +239,30 @@ def tune(
     seeds: int = 3,
     refine: int = 4,
     jobs: int = 2,
+    scheduler: str | None = None,
     log=print,
 ) -> tuple[PlatoonConfig | None, list[dict], Candidate]:
-    """Search as in the module doc; returns (config or None if infeasible, evidence, design)."""
+    """Search as in the module doc; returns (config or None if infeasible, evidence, design).
+
+    The seed simulations run on Dask (one LocalCluster of ``jobs`` workers for the whole search,
+    or ``scheduler``), in this process for ``jobs <= 1``.
+    """
+    from ppc_embedded.sim.runner import shared_scheduler
+
     if noise is not None:
         config = with_sensor(config, noise=noise)
     best = None
-    for rules in RULE_LEVELS:
-        found = _search(config, rate, rules, limit, margin, seeds, refine, jobs, log)
-        if found[0] is not None and (best is None or found[2].rho_inf < best[2].rho_inf):
-            best = found
-        elif best is None:
-            failure = found
+    with shared_scheduler(jobs, scheduler) as address:
+        for rules in RULE_LEVELS:
+            found = _search(config, rate, rules, limit, margin, seeds, refine, jobs, address, log)
+            if found[0] is not None and (best is None or found[2].rho_inf < best[2].rho_inf):
+                best = found
+            elif best is None:
+                failure = found
     return best if best is not None else failure
 
 
-def _search(config, rate, rules, limit, margin, seeds, refine, jobs, log):
+def _search(config, rate, rules, limit, margin, seeds, refine, jobs, scheduler, log):
     """The rho_inf search of the module doc for one set of design rules."""
     candidate = _smallest_designable(config, rate, limit, rules)
     if not candidate.feasible:
@@ -265,7 +274,7 @@ def _search(config, rate, rules, limit, margin, seeds, refine, jobs, log):
         if not trial.feasible:
             return trial, None, []
         tuned = _with(config, trial, rate, limit)
-        runs = simulate_seeds(tuned, simulation_spec(tuned), seeds, jobs)
+        runs = simulate_seeds(tuned, simulation_spec(tuned), seeds, jobs, scheduler)
         ok = _passes(tuned, runs, margin)
         log(
             f"  {rules}: rho_inf = {rho:.4g} m: {'pass' if ok else 'fail'} (closest "
@@ -333,7 +342,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--margin", type=float, default=0.05)
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--refine", type=int, default=4)
-    parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--jobs", type=int, default=2, help="Dask workers on this machine")
+    parser.add_argument("--scheduler", help="run the simulations on this Dask scheduler")
     parser.add_argument("--out", type=Path, help="where to write the tuned YAML")
 
 
@@ -355,6 +365,7 @@ def run(args: argparse.Namespace) -> int:
         seeds=args.seeds,
         refine=args.refine,
         jobs=args.jobs,
+        scheduler=args.scheduler,
     )
     if tuned is None:
         print(f"infeasible: {rules.problem}")
@@ -363,9 +374,17 @@ def run(args: argparse.Namespace) -> int:
         f"{Path(config.source).stem}_{args.rate:g}hz.yaml"
     )
     write_tuned(tuned, evidence, rules, out, args.margin)
+    record = write_verdict(
+        load_config(out),  # the record's digest is that of the file as written
+        ok=True,
+        rate_hz=args.rate,
+        margins=[run["margin"] for run in evidence],
+        seeds=[run["seed"] for run in evidence],
+        evidence=f"ppc tune, {len(evidence)} seeds",
+    )
     print(
         f"rho_inf = {rules.rho_inf:.4g} m, kp = {rules.kp:.4g}"
         + ("" if rules.kv is None else f", kv = {rules.kv:.4g}, c = {rules.c:.4g} m/s")
     )
-    print(f"wrote {out}")
+    print(f"wrote {out} and its verdict record {record}")
     return 0
