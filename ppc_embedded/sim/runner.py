@@ -15,8 +15,8 @@ run_many(..., scheduler=cluster.scheduler_address)``. What it promises:
 * Ctrl-C cancels every pending run, closes the client and the cluster it started, and
   re-raises ``KeyboardInterrupt`` (results already passed to ``on_result`` are kept by the
   caller);
-* the local cluster listens on 127.0.0.1 only, its HTTP status page included, one single-threaded worker
-  process per core (``workers``).
+* the local cluster listens on 127.0.0.1 only (its HTTP status page too), one single-threaded
+  worker process per core (``workers``).
 
 With ``scheduler="tcp://HOST:8786"`` the workers of that cluster run the items; they need this
 package (and the function's module) importable, the same version as the caller.
