@@ -18,7 +18,8 @@ from typing import IO
 import can
 import numpy as np
 
-from ppc_embedded.sim.runfile import column_names, read_run
+from ppc_embedded.sim.layout import column_names
+from ppc_embedded.sim.runfile import read_run
 
 __all__ = ["BusRecorder", "StateRecorder", "read_states"]
 

@@ -83,6 +83,7 @@ from bridges.runtime import (
 )
 from ppc_embedded import PlatoonConfig, Status, load_config
 from ppc_embedded.config import ConfigError
+from ppc_embedded.sim.layout import column_names
 
 __all__ = [
     "MavlinkNode",
@@ -907,7 +908,7 @@ def options_from(args: argparse.Namespace) -> NodeOptions:
 
 class NodeRunCsv:
     """The node's ``--csv``: one row per tick in the run-file layout of ``ppc simulate``
-    (:mod:`ppc_embedded.sim.runfile`), with the groups ``margin`` and ``state`` (index in
+    (:mod:`ppc_embedded.sim.layout`), with the groups ``margin`` and ``state`` (index in
     :data:`STATES`) added. Node i knows only its own part of the platoon: ``p_i`` (the
     autopilot's position along the heading), ``v_i`` (measured speed), ``gap_i`` (front range),
     ``u_i`` (the command sent), ``flags_i``, ``margin_i``, ``state_i``, and its neighbours'
@@ -916,13 +917,6 @@ class NodeRunCsv:
     """
 
     def __init__(self, path: str, config: PlatoonConfig, vehicle: int) -> None:
-        try:
-            from ppc_embedded.sim.runfile import column_names
-        except ImportError as exc:
-            raise ConfigError(
-                f"--csv writes the run-file layout, which needs numpy ({exc}): "
-                "pip install 'ppc-embedded[sim]'"
-            ) from None
         self.columns = column_names(config.vehicles, extra=("margin", "state"))
         self._index = {name: k for k, name in enumerate(self.columns)}
         self._blank = ["-1" if name.startswith("flags") else "nan" for name in self.columns]

@@ -57,8 +57,8 @@ from bridges.mavlink.protocol import (
 )
 from bridges.runtime import Shutdown, Ticker
 from ppc_embedded.config import ConfigError, PlatoonConfig, load_config
+from ppc_embedded.sim.layout import column_names
 from ppc_embedded.sim.models import Leader, RangeSensor, build_plant
-from ppc_embedded.sim.runfile import column_names
 from ppc_embedded.sim.scenario import simulation_spec
 
 __all__ = ["MavlinkRoverPlant", "add_arguments", "run"]

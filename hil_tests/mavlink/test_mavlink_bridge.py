@@ -16,6 +16,7 @@ from bridges.mavlink.autopilot import RoverParams
 from bridges.mavlink.node import STATES, NodeRunCsv
 from bridges.mavlink.protocol import PX4_HOLD, PX4_OFFBOARD
 from ppc_embedded import load_config
+from ppc_embedded.cli import main
 from ppc_embedded.sim.runfile import read_run
 
 BD_CONFIG = HERE / "ir_robots_bd_50hz.yaml"  # the robot experiment, BD, tuned by `ppc tune`
@@ -25,17 +26,21 @@ def test_bidirectional_platoon_over_mavlink_with_a_node_csv(platoon_factory, tmp
     """BD: followers 1..3 also use their rear rangefinder (YAW_180); node 2 records a CSV."""
     config = load_config(BD_CONFIG)
     platoon: Platoon = platoon_factory(config)
-    node = platoon.nodes[1]
-    path = tmp_path / "node2.csv"
-    recorder = NodeRunCsv(str(path), config, 2)
-    ticks = platoon.ticks[2]
-    node.on_tick = lambda row: (ticks.append(row), recorder(row))
+    paths = [tmp_path / f"node{i}.csv" for i in range(1, 5)]
+    recorders = [NodeRunCsv(str(p), config, i) for i, p in enumerate(paths, start=1)]
+    for i, (node, recorder) in enumerate(zip(platoon.nodes, recorders, strict=True), start=1):
+        node.on_tick = lambda row, ticks=platoon.ticks[i], recorder=recorder: (
+            ticks.append(row),
+            recorder(row),
+        )
+    path, ticks = paths[1], platoon.ticks[2]
     truth: list[tuple[float, float, float]] = []  # plant t, p1, p2 (the positions it streamed)
     platoon.hooks.append(lambda plant: truth.append((plant.t, *plant.plant.p[1:3])))
     try:
         run_lockstep(platoon, 16.0)
     finally:
-        recorder.close()
+        for recorder in recorders:
+            recorder.close()
     platoon.assert_paper_guarantees()
     for i, n in enumerate(platoon.nodes, start=1):
         assert n.bidirectional == (i < 4)
@@ -60,6 +65,12 @@ def test_bidirectional_platoon_over_mavlink_with_a_node_csv(platoon_factory, tmp
     t_true, p2_true = np.array(truth)[:, 0], np.array(truth)[:, 2]
     index = np.searchsorted(t_true, run["t"][active]) - 1
     assert np.all(np.abs(p[:, 2] - p2_true[np.clip(index, 0, None)]) < 0.02)
+
+    # the nodes' logs of this lock-step run, merged, are judged like a simulation by ppc plot
+    out = tmp_path / "plot"
+    assert main(["plot", str(BD_CONFIG), *map(str, paths), "--out", str(out)]) == 0
+    assert (out / "errors.png").stat().st_size > 10_000
+    assert main(["plot", str(BD_CONFIG), str(path)]) == 2  # one node's log: followers missing
 
 
 def test_px4_offboard_path(hil_config, platoon_factory, leader_csv):

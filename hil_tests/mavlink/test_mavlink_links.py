@@ -18,7 +18,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from bridges.mavlink.link import Link
 from bridges.mavlink.node import STATES
 from bridges.mavlink.protocol import setpoint_message
-from ppc_embedded.sim.runfile import column_names, read_run
+from ppc_embedded.sim.layout import column_names
+from ppc_embedded.sim.runfile import read_run
 
 ROOT = Path(__file__).resolve().parents[2]
 KEY = bytes(range(32))

@@ -71,8 +71,15 @@ class Tracker:
     """Extremes and integrals over every tick, fed in chunks of ticks (vectorised per chunk)."""
 
     def __init__(
-        self, config: PlatoonConfig, t_s: float, t_end: float = math.inf, headway: float = 0.0
+        self,
+        config: PlatoonConfig,
+        t_s: float,
+        t_end: float = math.inf,
+        headway: float = 0.0,
+        engaged_at: np.ndarray | None = None,
     ) -> None:
+        """``engaged_at``: per follower, the time its controller engaged (its funnel's t = 0;
+        default 0 for all); earlier samples are outside any funnel and not judged by it."""
         f = config.funnels
         n = config.vehicles
         self.desired = np.array([x.desired_gap for x in f])
@@ -99,6 +106,7 @@ class Tracker:
         self.peak_error = np.zeros(n)
         self.square_error = np.zeros(n)  # integral of e_i^2 over t >= t_s
         self.settled_ticks = 0
+        self.engaged_at = np.zeros(n) if engaged_at is None else np.asarray(engaged_at, float)
 
     def update(self, t, dt: float, p, v, output, flags) -> None:
         """Fold in ticks at times ``t`` (K,) with states p, v (K, N+1), output, flags (K, N)."""
@@ -106,8 +114,10 @@ class Tracker:
         p, v = np.atleast_2d(p), np.atleast_2d(v)
         output, flags = np.atleast_2d(output), np.atleast_2d(flags)
         gaps = p[:, :-1] - p[:, 1:]
-        rho = performance(t[:, None], 1.0, self.floor, self.decay, xp=np)
+        since = t[:, None] - self.engaged_at
+        rho = performance(np.maximum(since, 0.0), 1.0, self.floor, self.decay, xp=np)
         margin = funnel_margin((gaps - self.desired) / rho, self.m_lower, self.m_upper, xp=np)
+        margin[since < 0.0] = np.inf
         np.minimum(self.margin, margin.min(axis=0), out=self.margin)
         violated = (margin <= 0.0) | ((flags & FUNNEL) != 0)
         first = violated.argmax(axis=0)

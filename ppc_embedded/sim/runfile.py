@@ -22,17 +22,16 @@ from pathlib import Path
 import numpy as np
 
 from ppc_embedded.config import ConfigError, PlatoonConfig
+from ppc_embedded.sim.layout import column_names
 
-__all__ = ["column_names", "pyarrow_modules", "read_run", "result_from_run", "write_run_file"]
-
-PER_FOLLOWER = ("gap", "u", "flags")
-
-
-def column_names(vehicles: int, extra: tuple[str, ...] = ()) -> list[str]:
-    names = ["t"] + [f"p{i}" for i in range(vehicles + 1)] + [f"v{i}" for i in range(vehicles + 1)]
-    for prefix in (*PER_FOLLOWER, *extra):
-        names += [f"{prefix}{i}" for i in range(1, vehicles + 1)]
-    return names
+__all__ = [
+    "complete_rows",
+    "merge_runs",
+    "pyarrow_modules",
+    "read_run",
+    "result_from_run",
+    "write_run_file",
+]
 
 
 def write_run_file(
@@ -119,6 +118,38 @@ def _split_columns(header: list[str], data: np.ndarray) -> dict[str, np.ndarray]
     return out
 
 
+def merge_runs(runs: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """One run from several partial ones on the same ticks (e.g. every node's ``--csv`` of a
+    lock-step run): each value comes from the first run that has it (not NaN, flags >= 0)."""
+    merged = {key: value.copy() for key, value in runs[0].items()}
+    for other in runs[1:]:
+        if other["t"].shape != merged["t"].shape or not np.allclose(other["t"], merged["t"]):
+            raise ValueError("runs to merge must share their ticks (record them in lock-step)")
+        for key, value in merged.items():
+            if key == "t" or key not in other:
+                continue
+            missing = value < 0 if key in ("flags", "state") else np.isnan(value)
+            value[missing] = other[key][missing]
+    return merged
+
+
+def complete_rows(run: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], int]:
+    """The rows in which every follower's gap is known, and how many were dropped.
+
+    A node's own log knows only its part of the platoon; the funnels are judged on rows that
+    know every gap. ValueError names the followers that never have one.
+    """
+    known = np.isfinite(run["gap"])
+    never = [i + 1 for i in np.flatnonzero(~known.any(axis=0))]
+    if never:
+        raise ValueError(
+            f"no gap of follower(s) {', '.join(map(str, never))} in the run: give the logs of "
+            "all the nodes (ppc plot CONFIG node1.csv node2.csv ...)"
+        )
+    rows = known.all(axis=1)
+    return {key: value[rows] for key, value in run.items()}, int((~rows).sum())
+
+
 def result_from_run(config: PlatoonConfig, run: dict[str, np.ndarray], t_s: float = 10.0):
     """A :class:`~ppc_embedded.sim.engine.SimulationResult` of a recorded run (bus or sim):
     the metrics are computed from the recorded samples, so plots and summaries work on it."""
@@ -132,7 +163,9 @@ def result_from_run(config: PlatoonConfig, run: dict[str, np.ndarray], t_s: floa
         )
     t = run["t"]
     flags = np.where(run["flags"] < 0, 0, run["flags"]).astype(np.int64)
-    tracker = Tracker(config, t_s, float(t[-1]) if len(t) else math.inf)
+    tracker = Tracker(
+        config, t_s, float(t[-1]) if len(t) else math.inf, engaged_at=_engaged_at(run)
+    )
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     tracker.update(t, dt, run["p"], run["v"], run["u"], flags)
     return SimulationResult(
@@ -147,3 +180,14 @@ def result_from_run(config: PlatoonConfig, run: dict[str, np.ndarray], t_s: floa
         integrator="recorded",
         backend="recording",
     )
+
+
+def _engaged_at(run: dict[str, np.ndarray]) -> np.ndarray | None:
+    """Per follower, the first sample whose controller had engaged (its funnel's t = 0): the
+    first finite ``margin`` (bus recordings; NaN until the node engages), else None (t = 0)."""
+    margin = run.get("margin")
+    if margin is None:
+        return None
+    engaged = np.isfinite(margin)
+    first = np.where(engaged.any(axis=0), engaged.argmax(axis=0), 0)
+    return run["t"][first]
