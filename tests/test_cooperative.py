@@ -364,6 +364,15 @@ def test_v2v_spec_errors(paper_pf, values, key):
         v2v_spec(paper_pf, values)
 
 
+def test_every_reader_of_the_simulation_section_accepts_and_validates_v2v(paper_pf):
+    from ppc_embedded.sim.scenario import simulation_spec
+
+    good = paper_pf.replace("simulation", v2v={"delay": 0.1, "loss": 0.2})
+    assert simulation_spec(good).duration == simulation_spec(paper_pf).duration
+    with pytest.raises(ConfigError, match="simulation.v2v.loss"):
+        simulation_spec(paper_pf.replace("simulation", v2v={"loss": 2.0}))
+
+
 def test_simulation_with_v2v_outage_flags_degrades_and_recovers(paper_pf):
     from ppc_embedded.sim.engine import simulate
 

@@ -196,6 +196,8 @@ def test_simulate_cli_writes_summary_plots_and_run(tmp_path, capsys):
             "--out",
             str(out),
             "--json",
+            "--format",
+            "csv",
         ]
     )
     summary = json.loads(capsys.readouterr().out)
@@ -265,6 +267,8 @@ def test_plot_works_on_a_recording_and_on_a_simulation(tmp_path, capsys, robots)
             "--out",
             str(out),
             "--json",
+            "--format",
+            "csv",
             "--no-plots",
         ]
     )

@@ -124,7 +124,7 @@ def simulate(
     if it also has ``cooperate`` (as BatchController), it gets the V2V channel's deliveries.
     ``v2v`` overrides ``simulation.v2v``.
     """
-    spec = spec or simulation_spec(_without_v2v(config))
+    spec = spec or simulation_spec(config)
     v2v = v2v or v2v_spec(config)
     plant, sensor = build_plant(config, spec)
     if controllers is not None:
@@ -155,16 +155,6 @@ def simulate(
     return _simulate_sampled(
         config, spec, plant, sensor, ppc, backend, record_hz, t_s, progress, v2v
     )
-
-
-def _without_v2v(config: PlatoonConfig) -> PlatoonConfig:
-    """``config`` without ``simulation.v2v`` (validated by :mod:`sim.v2v`, not by scenario)."""
-    simulation = config.raw.get("simulation") or {}
-    if "v2v" not in simulation:
-        return config
-    rest = {k: v for k, v in simulation.items() if k != "v2v"}
-    data = {**config.raw, "simulation": rest}
-    return type(config)(**{**config.__dict__, "raw": data})
 
 
 def _simulate_sampled(

@@ -157,6 +157,7 @@ _SECTIONS = {
     "initial",
     "vehicle",
     "sensor",
+    "v2v",  # the V2V channel: validated by ppc_embedded.sim.v2v.v2v_spec
 }
 
 
@@ -266,6 +267,9 @@ class _SpecParser:
         unknown = sorted(set(self.data) - _SECTIONS, key=str)
         if unknown:
             raise self.error(unknown[0], f"unknown key (allowed: {sorted(_SECTIONS)})")
+        from ppc_embedded.sim.v2v import v2v_spec
+
+        v2v_spec(self.config)  # a bad simulation.v2v is an error wherever the section is read
         d = self.data
         duration = self.number(d.get("duration", 120.0), "duration", gt=0)
         seed = d.get("seed", 1)
