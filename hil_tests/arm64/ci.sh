@@ -4,11 +4,14 @@
 # Prints the machine and Python first, so the log shows that it really ran on aarch64.
 #   sh hil_tests/arm64/ci.sh [PYTEST ARGS...]      (e.g. -q, -x, --durations=20)
 set -u
+# Hypothesis without its 200 ms per-example deadline: emulated code is many times slower
+# and a loaded host stalls single examples (a timing check, not a property of the code)
+export PYTHONPATH="$(cd "$(dirname "$0")" && pwd)${PYTHONPATH:+:$PYTHONPATH}"
 python -c 'import platform, sys; print("arm64:", platform.machine(), platform.platform(), "Python", sys.version.split()[0])'
 [ "$(uname -m)" = aarch64 ] || { echo "arm64: not running on aarch64" >&2; exit 125; }
-python -m pytest tests -p no:cacheprovider "$@"
+python -m pytest tests -p hypothesis_no_deadline -p no:cacheprovider "$@"
 unit=$?
-python -m pytest hil_tests/can -m vcan -p no:cacheprovider "$@"
+python -m pytest hil_tests/can -m vcan -p hypothesis_no_deadline -p no:cacheprovider "$@"
 hil=$?
 [ "$unit" -eq 0 ] || exit "$unit"
 exit "$hil"

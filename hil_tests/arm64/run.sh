@@ -74,6 +74,8 @@ if [[ $(id -u) == 0 ]] && binfmt_ok && [[ ${PPC_ARM64_PROOT:-0} != 1 ]]; then
         mount --bind /sys "$R/sys"
         mount --bind /dev "$R/dev"
         mount -t tmpfs -o mode=1777 tmpfs "$R/dev/shm"
+        mount -t devpts -o newinstance,ptmxmode=0666 devpts "$R/dev/pts"   # os.openpty()
+        mount --bind "$R/dev/pts/ptmx" "$R/dev/ptmx"
         mount -t tmpfs -o mode=1777 tmpfs "$R/tmp"
         mkdir -p "$R$REPO"   # after /tmp: the checkout may live there
         mount --bind "$REPO" "$R$REPO"
