@@ -369,7 +369,7 @@ def test_every_reader_of_the_simulation_section_accepts_and_validates_v2v(paper_
 
     good = paper_pf.replace("simulation", v2v={"delay": 0.1, "loss": 0.2})
     assert simulation_spec(good).duration == simulation_spec(paper_pf).duration
-    with pytest.raises(ConfigError, match="simulation.v2v.loss"):
+    with pytest.raises(ConfigError, match=r"simulation\.v2v\.loss"):
         simulation_spec(paper_pf.replace("simulation", v2v={"loss": 2.0}))
 
 

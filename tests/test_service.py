@@ -291,3 +291,32 @@ def test_a_mavlink_unit_on_a_serial_port_joins_dialout_and_needs_the_network_oth
     assert "SupplementaryGroups=dialout\n" in serial and "Type=notify\n" in serial
     udp = unit_text(tmp_path, "mavlink", *node, "--url", "udpout:127.0.0.1:14560")
     assert "dialout" not in udp and "After=network-online.target\n" in udp
+
+
+def test_a_real_mavlink_node_process_notifies_ready_pings_and_stopping(notify_socket):
+    sock, path = notify_socket
+    env = {**os.environ, "NOTIFY_SOCKET": path, "WATCHDOG_USEC": "200000"}
+    env.pop("WATCHDOG_PID", None)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    config = CONFIG / "ir_robots_50hz.yaml"
+    command = [sys.executable, "-m", "ppc_embedded.cli", "node", "mavlink", "--config", str(config)]
+    command += ["--vehicle", "1", "--url", f"udpin:127.0.0.1:{port}"]
+    process = subprocess.Popen(command, cwd=ROOT, env=env, stderr=subprocess.PIPE, text=True)
+    try:
+        assert receive(sock)[0] == "READY=1"  # the link is open; no autopilot is needed yet
+        assert receive(sock) == ["WATCHDOG=1"] and receive(sock) == ["WATCHDOG=1"]
+        process.send_signal(signal.SIGTERM)
+        messages = []
+        for _ in range(200):  # bounded
+            messages = receive(sock)
+            if "STOPPING=1" in messages:
+                break
+        assert "STOPPING=1" in messages
+        assert process.wait(20.0) == 0
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()
+        process.stderr.close()

@@ -81,6 +81,7 @@ from bridges.runtime import (
     add_check_arguments,
     startup_check,
 )
+from bridges.service import NodeService, add_realtime_arguments, apply_realtime
 from ppc_embedded import PlatoonConfig, Status, load_config
 from ppc_embedded.config import ConfigError
 from ppc_embedded.sim.layout import column_names
@@ -258,7 +259,10 @@ class MavlinkNode(Background):
         options: NodeOptions,
         *,
         on_tick: Callable[[TickRecord], None] | None = None,
+        service: NodeService | None = None,
     ) -> None:
+        """``service``: told the end of every tick (systemd watchdog, garbage collection; see
+        :mod:`bridges.service`)."""
         if config.mode != "kinematic":
             raise ConfigError(
                 f"{config.source}: the MAVLink node sends velocity set-points: mode must be "
@@ -270,6 +274,7 @@ class MavlinkNode(Background):
         self.options = options
         self.controller = config.controller(options.vehicle)
         self.on_tick = on_tick
+        self.service = service
         self.rate_hz = config.rate_hz
         self.bidirectional = self.controller.rear is not None
         stale = 3.0 / config.rate_hz  # a sample stays fresh for 3 control periods
@@ -663,6 +668,8 @@ class MavlinkNode(Background):
             self.on_tick(
                 TickRecord(t, state, front, rear, speed, command, flags, margin, self.position)
             )
+        if self.service is not None:
+            self.service.tick(self.driver.lateness)
 
     def _state(self, t: float) -> str:
         if self.target_system is None or self.custom_mode is None:
@@ -813,6 +820,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", required=True, help="platoon YAML (mode: kinematic)")
     parser.add_argument("--vehicle", type=int, required=True, help="follower index i = 1..N")
     add_check_arguments(parser)
+    add_realtime_arguments(parser)
     parser.add_argument(
         "--url",
         required=True,
@@ -965,9 +973,13 @@ def run(args: argparse.Namespace) -> int:
     if args.csv:
         recorder = NodeRunCsv(args.csv, config, args.vehicle)
         shutdown.on_close(recorder.close)
-    node = MavlinkNode(config, options_from(args), on_tick=recorder)
+    service = NodeService.from_environ(config.rate_hz)
+    node = MavlinkNode(config, options_from(args), on_tick=recorder, service=service)
     shutdown.on_close(node.stop)
+    shutdown.on_close(service.stopping)  # runs first: STOPPING=1, then the last zero set-point
+    apply_realtime(args.realtime, args.cpu, log)  # before node.start(): its threads inherit it
     node.start(args.duration)
+    service.ready(f"vehicle {args.vehicle} on {args.url}")
     try:
         while node.running and not shutdown.wait(0.2):
             pass

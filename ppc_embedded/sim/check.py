@@ -10,8 +10,10 @@ Two pieces of evidence, and a verdict with its reasons:
    acceleration and the largest disturbance of the heaviest vehicle (from the ``simulation``
    section's ranges). The local gain there is ``g = kp d(funnel_term)/de`` (times 4 for BD, the
    largest eigenvalue of ``S S^T``) and ``kv d(funnel_term)/de / m_min``; a sampled first-order
-   loop ``e_{k+1} = (1 - g T) e_k`` is stable for ``g T < 2`` (it overshoots beyond 1); the
-   check asks for ``g T <= 1.5``, a quarter short of instability, so ``rate >= g / 1.5``. In
+   loop ``e_{k+1} = (1 - g T) e_k`` is stable for ``g T < 2`` (it overshoots beyond 1): the
+   check recommends ``g T <= 1.5``, a quarter short of instability (``rate >= g / 1.5``, the
+   rate it reports), warns between 1.5 and 2 (an oscillating sampled loop: the simulation
+   decides) and says NO from ``g T >= 2``, where the linearised sampled loop is unstable. In
    kinematic mode the position loop closes around the vehicle's speed response: the open loop
    ``L(s) = g G(s) exp(-s tau) / s`` with ``G`` the first- or second-order response of
    ``simulation.vehicle`` and ``tau`` its ``dead_time`` plus half a tick (zero-order hold) plus
@@ -59,7 +61,8 @@ __all__ = [
     "simulate_seeds",
 ]
 
-CLEAN_LOOP = 1.5  # g T accepted for a sampled first-order loop (unstable at 2)
+CLEAN_LOOP = 1.5  # g T recommended for a sampled first-order loop
+UNSTABLE_LOOP = 2.0  # g T at which that loop is unstable: a NO
 PHASE_MARGIN = 45.0  # degrees: the least a kinematic position loop may have
 
 
@@ -355,10 +358,17 @@ def check_config(
     required = max(loop.required_rate for loop in loops)
     report = CheckReport(config.source, config.rate_hz, loops, required, warnings=problems)
     for loop in loops:
-        if loop.required_rate > config.rate_hz:
+        g_t = loop.gain / config.rate_hz
+        if g_t >= UNSTABLE_LOOP:
             report.reasons.append(
                 f"{loop.stage} loop: needs about {loop.required_rate:.4g} Hz, configured "
                 f"{config.rate_hz:g} Hz {loop.note}".rstrip()
+            )
+        elif g_t > CLEAN_LOOP:
+            report.warnings.append(
+                f"{loop.stage} loop: g T = {g_t:.2f} at {config.rate_hz:g} Hz, between the "
+                f"recommended {CLEAN_LOOP:g} and the unstable {UNSTABLE_LOOP:g}: an oscillating "
+                f"sampled loop ({loop.required_rate:.4g} Hz recommended); the simulation decides"
             )
         if loop.phase_margin < PHASE_MARGIN:
             decisive = delayed_or_resonant(spec.vehicle)
