@@ -74,7 +74,8 @@ cache_ready() {
     [[ ${PPC_ARM64_FORCE_SETUP:-0} != 1 && -r $STAMP && -x $QEMU ]] || return 1
     # shellcheck disable=SC1090
     (source "$STAMP" && [[ ${SETUP_KEY:-} == "$(key)" ]]) || return 1
-    binfmt_ready || command -v proot >/dev/null 2>&1
+    # as root, (re-)register binfmt_misc rather than fall back to the slower proot
+    binfmt_ready || { [[ $(id -u) != 0 ]] && command -v proot >/dev/null 2>&1; }
 }
 
 # ---------------------------------------------------------------- fast path
