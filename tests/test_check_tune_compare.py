@@ -1,6 +1,7 @@
 """ppc check and ppc tune: estimates, verdicts, the search (ppc compare: test_compare.py)."""
 
 import math
+from pathlib import Path
 
 import pytest
 
@@ -76,16 +77,19 @@ def test_tune_output_is_accepted_by_check(robots):
 
 
 ROVER = CONFIG / "ardupilot_rover_20hz.yaml"
+DATA = Path(__file__).parent / "data"
 
 
 def issue_config(vehicle: dict, n: int = 1):
     """The issue's failing config: what ``ppc tune --rate 20 --v-max 2 --noise 0.01`` made for
-    ``motor_lag: 0.4`` on the rover scenario (rho_inf 0.3736 m, kp 0.08984, measured)."""
+    ``motor_lag: 0.4`` on the rover scenario (rho_inf 0.3736 m, kp 0.08984, measured), with the
+    issue's leader: accelerating to 1 m/s 2 s after the node engaged."""
     raw = load_config(ROVER).raw
     raw = {k: v for k, v in raw.items() if k != "cooperative"}
     config = parse_config(raw, str(ROVER)).replace(vehicles=n)
     config = config.replace("funnel", rho_inf=0.3736).replace("gains", kp=0.08984)
-    return config.replace("simulation", vehicle=vehicle, duration=12.0)
+    leader = {"profile": "csv", "path": str(DATA / "leader_ramp_at_2s.csv")}
+    return config.replace("simulation", vehicle=vehicle, duration=12.0, leader=leader)
 
 
 def test_phase_margin_of_a_lag_and_a_dead_time():
