@@ -7,7 +7,8 @@
 Other targets: ``lint`` (ruff), ``bench`` (benchmarks), ``verdicts`` (``ppc check`` every shipped
 config and write its verdict record beside it), ``install`` (build the wheel, install it with
 one bus extra into fresh venvs outside the checkout, run a plant and nodes from there), ``vcan``
-(CAN HIL tests on a real SocketCAN vcan0 inside a throwaway QEMU VM; needs root for apt). The
+(CAN HIL tests on a real SocketCAN vcan0 inside a throwaway QEMU VM; needs root for apt), ``arm64``
+(the unit tests and the CAN HIL subset on aarch64: a Debian arm64 root fs under qemu-user). The
 venv is ``.venv`` (or ``$PPC_VENV``); it is (re)installed when pyproject.toml is newer than its
 stamp.
 """
@@ -58,6 +59,17 @@ for path in sys.argv[1:]:
 """
 
 
+# Numerical tests that take 100-560 s each under emulation (about 900 of the suite's 1700 s,
+# hil_tests/arm64/README.md) and test nothing architecture-specific that the rest does not: they
+# run on x86_64 in `test`; on arm64 they would push CI past its 30-minute budget.
+ARM64_DESELECTED = (
+    "tests/test_identify.py::test_the_ardupilot_trace_is_reproduced_within_5_cm_per_s",
+    "tests/test_sim.py::test_input_constraint_is_flagged_and_reported",
+    "tests/test_sim.py::test_halving_the_plant_step_changes_metrics_by_under_1_percent",
+    "tests/test_compare.py::test_compare_runs_every_law_and_given_ppc_configs",
+)
+
+
 def run(*command: object) -> None:
     result = subprocess.run([str(c) for c in command], cwd=ROOT)
     if result.returncode:
@@ -96,8 +108,24 @@ def main(argv: list[str]) -> None:
             "-q",
             *rest,
         )
+    elif target == "arm64":
+        # the unit tests and the CAN HIL subset (virtual bus) on aarch64: a Debian arm64 root fs
+        # under qemu-user (binfmt_misc), aarch64 wheels; cache in ~/.cache/ppc-embedded/arm64
+        slow = [f"--deselect={test}" for test in ARM64_DESELECTED]
+        run(
+            "bash",
+            "hil_tests/arm64/run.sh",
+            "--timeout",
+            "2400",
+            "--",
+            "sh",
+            "hil_tests/arm64/ci.sh",
+            "-q",
+            *slow,
+            *rest,
+        )
     else:
-        targets = "demo, test, lint, bench, verdicts, install or vcan"
+        targets = "demo, test, lint, bench, verdicts, install, vcan or arm64"
         sys.exit(f"unknown target {target!r}: use {targets}")
 
 

@@ -23,4 +23,4 @@ sleep 0.5
 kill "$dump"
 wait "$dump" 2>/dev/null
 [ "$rc" -eq 0 ] || exit "$rc"
-exec "$python" hil_tests/can/decode_capture.py --expect-fault-flags "$out/candump.log"
+exec "$python" hil_tests/can/decode_capture.py --expect-fault-flags --expect-v2v "$out/candump.log"
