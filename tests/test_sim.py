@@ -94,6 +94,11 @@ def test_csv_leader(tmp_path):
         CsvLeader(path)
 
 
+def test_a_missing_csv_leader_is_a_config_error(tmp_path):
+    with pytest.raises(ConfigError, match=r"missing\.csv: cannot read the leader profile"):
+        CsvLeader(tmp_path / "missing.csv")
+
+
 def test_csv_leader_from_config(tmp_path, robots):
     (tmp_path / "profile.csv").write_text("0,0.3\n100,0.3\n")
     cfg = parse_config(

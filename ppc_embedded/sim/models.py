@@ -84,7 +84,11 @@ class CsvLeader:
 
     def __init__(self, path: str | Path) -> None:
         rows = []
-        for n, line in enumerate(Path(path).read_text().splitlines(), start=1):
+        try:
+            text = Path(path).read_text()
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot read the leader profile: {exc.strerror}") from None
+        for n, line in enumerate(text.splitlines(), start=1):
             fields = [f.strip() for f in line.split(",")]
             if not line.strip() or line.lstrip().startswith("#"):
                 continue
