@@ -356,5 +356,5 @@ def test_without_dask_one_clear_line(base, tmp_path, monkeypatch, capsys):
     assert campaign(base, "--campaign", campaign_file(tmp_path), "--out", tmp_path / "o") == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1] == (
-        "ppc campaign: dask.distributed is not installed: pip install 'ppc-embedded[campaign]'"
+        "ppc campaign: dask.distributed is not installed: pip install 'ppc-embedded[sim]'"
     )

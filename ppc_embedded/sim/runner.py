@@ -37,7 +37,7 @@ from typing import Any
 
 __all__ = ["MissingDependency", "Result", "run_many", "shared_scheduler", "values_or_raise"]
 
-INSTALL_HINT = "pip install 'ppc-embedded[campaign]'"
+INSTALL_HINT = "pip install 'ppc-embedded[sim]'"
 
 
 class MissingDependency(ImportError):
