@@ -553,7 +553,7 @@ def simulate_run(case: RunCase, record_hz: float = RECORD_HZ, workdir: Path | No
     with tempfile.TemporaryDirectory(prefix="ppc-campaign-") as scratch:
         leader = None
         if case.random_leader is not None:
-            folder = Path(workdir or scratch)
+            folder = Path(workdir or scratch).resolve()  # the config resolves relative paths
             leader = case.leader_csv(folder / f"run_{case.index:05d}_leader.csv")
         config = case.config(leader)
         factory = None
