@@ -184,6 +184,18 @@ def test_realtime_priority_outside_1_99_is_an_option_error(capsys):
     assert "1..99" in capsys.readouterr().err
 
 
+def assert_stops_cleanly(process: subprocess.Popen, sock: socket.socket) -> None:
+    """SIGTERM: STOPPING=1 arrives (after at most 200 watchdog pings), then exit code 0."""
+    process.send_signal(signal.SIGTERM)
+    messages: list[str] = []
+    for _ in range(200):  # bounded
+        messages = receive(sock)
+        if "STOPPING=1" in messages:
+            break
+    assert "STOPPING=1" in messages
+    assert process.wait(20.0) == 0
+
+
 def test_a_real_node_process_notifies_ready_pings_stops_pinging_when_stalled(notify_socket):
     sock, path = notify_socket
     env = {**os.environ, "NOTIFY_SOCKET": path, "WATCHDOG_USEC": "200000"}
@@ -201,14 +213,7 @@ def test_a_real_node_process_notifies_ready_pings_stops_pinging_when_stalled(not
         assert drain(sock) == []
         process.send_signal(signal.SIGCONT)
         assert receive(sock) == ["WATCHDOG=1"]  # on time again
-        process.send_signal(signal.SIGTERM)
-        messages = []
-        for _ in range(200):  # bounded: at most 200 watchdog pings before STOPPING=1
-            messages = receive(sock)
-            if "STOPPING=1" in messages:
-                break
-        assert "STOPPING=1" in messages
-        assert process.wait(20.0) == 0
+        assert_stops_cleanly(process, sock)
     finally:
         if process.poll() is None:
             process.send_signal(signal.SIGCONT)
@@ -307,14 +312,7 @@ def test_a_real_mavlink_node_process_notifies_ready_pings_and_stopping(notify_so
     try:
         assert receive(sock)[0] == "READY=1"  # the link is open; no autopilot is needed yet
         assert receive(sock) == ["WATCHDOG=1"] and receive(sock) == ["WATCHDOG=1"]
-        process.send_signal(signal.SIGTERM)
-        messages = []
-        for _ in range(200):  # bounded
-            messages = receive(sock)
-            if "STOPPING=1" in messages:
-                break
-        assert "STOPPING=1" in messages
-        assert process.wait(20.0) == 0
+        assert_stops_cleanly(process, sock)
     finally:
         if process.poll() is None:
             process.kill()
