@@ -246,6 +246,18 @@ def stamp_age(now: float, stamp: int) -> float:
     return (delta - STAMP_MODULUS if delta >= STAMP_MODULUS // 2 else delta) / 1000.0
 
 
+def _v2v_signals(speed: float, accel: float, stamp: int) -> dict[str, Any]:
+    """The signals every V2V frame shares: a finite speed (else ValueError), a non-finite
+    acceleration as 0 (no feed-forward), the stamp modulo the wire's range."""
+    if not math.isfinite(speed):
+        raise ValueError(f"V2V speed must be finite, got {speed!r}")
+    return {
+        "Speed": speed,
+        "Accel": accel if math.isfinite(accel) else 0.0,
+        "Stamp": stamp % STAMP_MODULUS,
+    }
+
+
 @dataclass(frozen=True, slots=True)
 class V2VState:
     """A vehicle's own speed [m/s] and acceleration [m/s^2], measured at ``stamp`` (wire ms).
@@ -263,10 +275,7 @@ class V2VState:
     MESSAGE: ClassVar[str] = "V2VState"
 
     def signals(self) -> dict[str, Any]:
-        if not math.isfinite(self.speed):
-            raise ValueError(f"V2V speed must be finite, got {self.speed!r}")
-        accel = self.accel if math.isfinite(self.accel) else 0.0
-        return {"Speed": self.speed, "Accel": accel, "Stamp": self.stamp % STAMP_MODULUS}
+        return _v2v_signals(self.speed, self.accel, self.stamp)
 
     @classmethod
     def from_signals(cls, node: int, s: dict[str, Any]) -> V2VState:
@@ -290,13 +299,8 @@ class V2VLeader:
     MESSAGE: ClassVar[str] = "V2VLeader"
 
     def signals(self) -> dict[str, Any]:
-        if not math.isfinite(self.speed):
-            raise ValueError(f"V2V speed must be finite, got {self.speed!r}")
-        accel = self.accel if math.isfinite(self.accel) else 0.0
         return {
-            "Speed": self.speed,
-            "Accel": accel,
-            "Stamp": self.stamp % STAMP_MODULUS,
+            **_v2v_signals(self.speed, self.accel, self.stamp),
             "Hops": self.hops,
         }
 
