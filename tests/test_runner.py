@@ -31,6 +31,18 @@ def always_die(_: object) -> None:
     os._exit(1)
 
 
+def worker_profiler_enabled(_: object) -> bool:
+    return bool(dask.config.get("distributed.worker.profile.enabled"))
+
+
+def test_the_local_workers_run_without_the_statistical_profiler():
+    # it sampled every task's stack each 10 ms: up to 15 % of an N = 150 run's CPU time
+    assert dask.config.get("distributed.worker.profile.enabled")  # dask's default here
+    results = run_many(worker_profiler_enabled, [0, 1], workers=2, progress=False)
+    assert [r.value for r in results] == [False, False]
+    assert dask.config.get("distributed.worker.profile.enabled")  # the caller's is unchanged
+
+
 def test_every_item_gives_one_result_in_order_and_an_exception_is_a_failed_row(capsys):
     seen: list[Result] = []
     results = run_many(math.sqrt, [4.0, -1.0, 9.0], workers=2, on_result=seen.append)

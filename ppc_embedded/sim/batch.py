@@ -23,6 +23,7 @@ from ppc_embedded.law import (
     low_pass,
     performance,
 )
+from ppc_embedded.sim.models import uniform_or_array
 
 __all__ = ["BatchController"]
 
@@ -41,13 +42,14 @@ class BatchController:
         self.n = n
         self.config = config
         self.kinematic = config.mode == "kinematic"
-        self.desired = np.array([x.desired_gap for x in f])
-        self.m_lower = np.array([x.m_lower for x in f])
-        self.m_upper = np.array([x.m_upper for x in f])
-        self.floor = np.array([x.floor for x in f])
-        self.decay = np.array([x.decay for x in f])
-        self.kp = np.array(config.kp)
-        self.kv = np.array(config.kv)
+        # per-vehicle parameters; one float where all vehicles share it (cheaper per tick)
+        self.desired = uniform_or_array([x.desired_gap for x in f])
+        self.m_lower = uniform_or_array([x.m_lower for x in f])
+        self.m_upper = uniform_or_array([x.m_upper for x in f])
+        self.floor = uniform_or_array([x.floor for x in f])
+        self.decay = uniform_or_array([x.decay for x in f])
+        self.kp = uniform_or_array(config.kp)
+        self.kv = uniform_or_array(config.kv)
         inside = 1.0 - config.guards.funnel_clamp
         self.xi_min = -self.m_lower * inside
         self.xi_max = self.m_upper * inside
@@ -85,7 +87,7 @@ class BatchController:
         self.degraded = np.zeros(n, dtype=bool)
         self.ff_offset = np.zeros(n)
         self.wide_until = np.full(n, -np.inf)
-        self.rho_inf = np.array([f.rho_inf for f in self.config.funnels])
+        self.rho_inf = uniform_or_array([f.rho_inf for f in self.config.funnels])
         self.rate_gap: np.ndarray | None = None
         self.v_ff = np.zeros(n)
         self.a_ff = np.zeros(n)
@@ -227,8 +229,10 @@ class BatchController:
                 rear_term, _, _, rear_hit = self.position_terms(
                     _shift_in(np.broadcast_to(tau, (self.n,))), rear, own_wide
                 )
-            term = term - _shift_out(rear_term)
-            violated = violated | _shift_out(rear_hit)
+            # in place: both are fresh arrays, and numpy buffers the overlap when the rear
+            # term is the front term itself
+            term[:-1] -= rear_term[1:]
+            violated[:-1] |= rear_hit[1:]
         v_d = kp * term
         if co is not None:
             v_d = v_d + self.v_ff
@@ -273,10 +277,3 @@ def _shift_in(rear_gaps: np.ndarray) -> np.ndarray:
     shifted[1:] = rear_gaps[:-1]
     shifted[0] = 0.0  # unused: follower 1 is nobody's follower
     return shifted
-
-
-def _shift_out(values: np.ndarray) -> np.ndarray:
-    """Follower i+1's entry moved back to vehicle i; the last vehicle (no follower) gets 0."""
-    out = np.zeros_like(values)
-    out[:-1] = values[1:]
-    return out

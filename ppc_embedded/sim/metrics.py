@@ -26,6 +26,7 @@ import numpy as np
 from ppc_embedded.config import PlatoonConfig
 from ppc_embedded.controller import Status
 from ppc_embedded.law import funnel_margin, performance
+from ppc_embedded.sim.models import uniform_or_array
 
 __all__ = ["STRING_TOLERANCE", "Metrics", "Tracker", "string_amplification"]
 
@@ -82,12 +83,14 @@ class Tracker:
         default 0 for all); earlier samples are outside any funnel and not judged by it."""
         f = config.funnels
         n = config.vehicles
-        self.desired = np.array([x.desired_gap for x in f])
-        self.offsets = np.cumsum(self.desired)  # Delta_{0,i}
-        self.m_lower = np.array([x.m_lower for x in f])
-        self.m_upper = np.array([x.m_upper for x in f])
-        self.floor = np.array([x.floor for x in f])
-        self.decay = np.array([x.decay for x in f])
+        # one float where all followers share a parameter: the funnels of a chunk then cost one
+        # exp per tick, not per tick and follower
+        self.desired = uniform_or_array([x.desired_gap for x in f])
+        self.offsets = np.cumsum([x.desired_gap for x in f])  # Delta_{0,i}
+        self.m_lower = uniform_or_array([x.m_lower for x in f])
+        self.m_upper = uniform_or_array([x.m_upper for x in f])
+        self.floor = uniform_or_array([x.floor for x in f])
+        self.decay = uniform_or_array([x.decay for x in f])
         self.t_s = t_s
         self.t_end = t_end  # E_ss integrates over [t_s, t_end): the sample at T closes it
         self.margin = np.full(n, np.inf)
@@ -106,7 +109,7 @@ class Tracker:
         self.peak_error = np.zeros(n)
         self.square_error = np.zeros(n)  # integral of e_i^2 over t >= t_s
         self.settled_ticks = 0
-        self.engaged_at = np.zeros(n) if engaged_at is None else np.asarray(engaged_at, float)
+        self.engaged_at = uniform_or_array(np.zeros(n) if engaged_at is None else engaged_at)
 
     def update(self, t, dt: float, p, v, output, flags) -> None:
         """Fold in ticks at times ``t`` (K,) with states p, v (K, N+1), output, flags (K, N)."""
@@ -117,12 +120,14 @@ class Tracker:
         since = t[:, None] - self.engaged_at
         rho = performance(np.maximum(since, 0.0), 1.0, self.floor, self.decay, xp=np)
         margin = funnel_margin((gaps - self.desired) / rho, self.m_lower, self.m_upper, xp=np)
-        margin[since < 0.0] = np.inf
+        before = since < 0.0
+        if before.any():
+            margin[np.broadcast_to(before, margin.shape)] = np.inf
         np.minimum(self.margin, margin.min(axis=0), out=self.margin)
         violated = (margin <= 0.0) | ((flags & FUNNEL) != 0)
-        first = violated.argmax(axis=0)
         new = violated.any(axis=0) & np.isnan(self.first_violation)
-        self.first_violation[new] = t[first[new]]
+        if new.any():
+            self.first_violation[new] = t[violated[:, new].argmax(axis=0)]
         np.minimum(self.min_gap, gaps.min(axis=0), out=self.min_gap)
         np.maximum(self.max_gap, gaps.max(axis=0), out=self.max_gap)
         magnitude = np.abs(output)

@@ -120,6 +120,14 @@ def make_leader(spec: LeaderSpec) -> Leader:
     return CsvLeader(spec.path or "")
 
 
+def uniform_or_array(values: np.ndarray) -> float | np.ndarray:
+    """``values`` as one float when all entries are equal (cheaper in per-tick arithmetic)."""
+    values = np.asarray(values, dtype=float)
+    if values.size and np.all(values == values.flat[0]):
+        return float(values.flat[0])
+    return values
+
+
 class DynamicVehicles:
     """eq. (nonlinear_dynamics): ``m v' = -c1 v - c2 |v| v + u + A sin(omega t + phi)``."""
 
@@ -135,6 +143,10 @@ class DynamicVehicles:
         self.frequency = np.asarray(frequency, dtype=float)
         self.phase = np.asarray(phase, dtype=float)
         self._cache: list = [None, None, None, None]
+        # per tick: floats where the platoon shares a coefficient, 1/m instead of a division
+        self._c1 = uniform_or_array(self.drag_linear)
+        self._c2 = uniform_or_array(self.drag_quadratic)
+        self._inverse_mass = 1.0 / self.mass
 
     @classmethod
     def draw(cls, n: int, spec, rng: np.random.Generator) -> DynamicVehicles:
@@ -150,7 +162,7 @@ class DynamicVehicles:
 
     def drag(self, v: np.ndarray) -> np.ndarray:
         """f(v) = -c1 v - c2 |v| v."""
-        return -(self.drag_linear + self.drag_quadratic * np.abs(v)) * v
+        return -(self._c1 + self._c2 * np.abs(v)) * v
 
     def disturbance(self, t: float) -> np.ndarray:
         """w(t) = A sin(omega t + phi); the last two times are cached (RK4 revisits them)."""
@@ -165,7 +177,9 @@ class DynamicVehicles:
 
     def acceleration(self, t: float, v: np.ndarray, command: np.ndarray) -> np.ndarray:
         """v' for a force command [N], eq. (nonlinear_dynamics)."""
-        return (self.drag(v) + command + self.disturbance(t)) / self.mass
+        return (command + self.disturbance(t) - (self._c1 + self._c2 * np.abs(v)) * v) * (
+            self._inverse_mass
+        )
 
 
 class KinematicRobots:

@@ -129,16 +129,24 @@ def _clock(seconds: float) -> str:
 
 
 def local_cluster(workers: int | None = None):
-    """A LocalCluster of ``workers`` single-threaded processes, all on 127.0.0.1."""
+    """A LocalCluster of ``workers`` single-threaded processes, all on 127.0.0.1.
+
+    The workers' statistical profiler is off: it samples the running task's stack every 10 ms,
+    which cost up to 15 % of the CPU time of an N = 150 simulation (benchmarks/
+    campaign_throughput.py) and only feeds the dashboard's profile page.
+    """
     distributed = _distributed()
-    return distributed.LocalCluster(
-        n_workers=max(1, workers or os.cpu_count() or 1),
-        threads_per_worker=1,
-        processes=True,
-        host="127.0.0.1",
-        dashboard_address="127.0.0.1:0",  # None would still bind :8787; its HTTP server stays local
-        silence_logs=logging.ERROR,
-    )
+    import dask
+
+    with dask.config.set({"distributed.worker.profile.enabled": False}):  # read by the nannies
+        return distributed.LocalCluster(
+            n_workers=max(1, workers or os.cpu_count() or 1),
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",  # None would still bind :8787; HTTP stays local
+            silence_logs=logging.ERROR,
+        )
 
 
 @contextlib.contextmanager
