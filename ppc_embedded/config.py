@@ -46,6 +46,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "desired_gap": REQUIRED,  # Delta_{i-1,i} [m]
         "collision_gap": REQUIRED,  # Delta_col [m]
         "connectivity_gap": REQUIRED,  # Delta_con [m]
+        "headway": 0.0,  # h [s]: desired gap d_0 + h v_i (0: the paper's constant spacing)
     },
     "funnel": {"rho_inf": REQUIRED, "decay": REQUIRED, "m_lower": None, "m_upper": None},
     "velocity_funnel": {"a": 2.0, "b": 0.0, "c": 0.1, "decay": 0.1},
@@ -116,6 +117,7 @@ class PlatoonConfig:
     guards: Guards
     raw: Mapping[str, Any] = field(repr=False, compare=False)
     cooperation: Cooperation | None = None  # the ``cooperative:`` section; None = paper's law
+    headway: float = 0.0  # s, constant time headway of every funnel (0: constant spacing)
 
     @property
     def unit(self) -> str:
@@ -159,7 +161,8 @@ class PlatoonConfig:
         """Problems that forbid engaging with these gaps (empty list: OK to engage).
 
         Checks Assumption A1 (``Delta_col < gap_i < Delta_con``) and that every initial error
-        lies inside its funnel at t = 0, eq. (pp_t_zero), which overridden M's can make stricter.
+        lies inside its funnel at t = 0, eq. (pp_t_zero), which overridden M's can make stricter
+        (with a time headway: at standstill, where the desired gap is ``desired_gap``).
         """
         if len(gaps) != self.vehicles:
             return [f"expected {self.vehicles} gaps, got {len(gaps)}"]
@@ -298,6 +301,24 @@ class _Parser:
                 "platoon.connectivity_gap",
                 f"must be > collision_gap = {collision:g}, got {connectivity:g}",
             )
+        guard_values = self.section(data, "guards")
+        guards = Guards(
+            input_timeout=self.number(guard_values["input_timeout"], "guards.input_timeout", ge=0),
+            safe_command=self.number(guard_values["safe_command"], "guards.safe_command"),
+            max_range=self.number(guard_values["max_range"], "guards.max_range", gt=0),
+            max_speed=self.number(guard_values["max_speed"], "guards.max_speed", gt=0),
+            funnel_clamp=self.number(guard_values["funnel_clamp"], "guards.funnel_clamp", gt=0),
+        )
+        if not guards.funnel_clamp < 1:
+            raise self.error("guards.funnel_clamp", f"must be < 1, got {guards.funnel_clamp:g}")
+        headway = self.number(platoon["headway"], "platoon.headway", ge=0)
+        if headway and (architecture != "pf" or mode != "dynamic"):
+            raise self.error(
+                "platoon.headway",
+                "a time headway needs architecture: pf and mode: dynamic (the own speed is an "
+                "input of the spacing; BD's rear term would need the follower's speed)",
+            )
+        spacing = (headway, guards.max_speed)
         funnel = self.section(data, "funnel")
         gains = self.section(data, "gains")
         base = {
@@ -326,7 +347,7 @@ class _Parser:
             for key, value in overrides.get(i, {}).items():
                 values[key] = value
                 where[key] = f"vehicles.{i}.{key}"
-            funnels.append(self.funnel(values, where, collision, connectivity))
+            funnels.append(self.funnel(values, where, collision, connectivity, spacing))
             kps.append(self.number(values["kp"], where["kp"], gt=0))
             kvs.append(self.number(values["kv"], where["kv"], gt=0))
 
@@ -345,16 +366,6 @@ class _Parser:
         rate_limit = (
             None if limits["rate"] is None else self.number(limits["rate"], "limits.rate", gt=0)
         )
-        guard_values = self.section(data, "guards")
-        guards = Guards(
-            input_timeout=self.number(guard_values["input_timeout"], "guards.input_timeout", ge=0),
-            safe_command=self.number(guard_values["safe_command"], "guards.safe_command"),
-            max_range=self.number(guard_values["max_range"], "guards.max_range", gt=0),
-            max_speed=self.number(guard_values["max_speed"], "guards.max_speed", gt=0),
-            funnel_clamp=self.number(guard_values["funnel_clamp"], "guards.funnel_clamp", gt=0),
-        )
-        if not guards.funnel_clamp < 1:
-            raise self.error("guards.funnel_clamp", f"must be < 1, got {guards.funnel_clamp:g}")
         widest = max(f.desired_gap for f in funnels)
         if not guards.max_range > widest:
             raise self.error(
@@ -387,6 +398,7 @@ class _Parser:
             guards=guards,
             raw=copy.deepcopy(dict(data)),
             cooperation=cooperation,
+            headway=headway,
         )
 
     def cooperation(self, data: Mapping[str, Any]) -> Cooperation:
@@ -430,8 +442,14 @@ class _Parser:
         return out
 
     def funnel(
-        self, values: dict[str, Any], where: dict[str, str], collision: float, connectivity: float
+        self,
+        values: dict[str, Any],
+        where: dict[str, str],
+        collision: float,
+        connectivity: float,
+        spacing: tuple[float, float],
     ) -> Funnel:
+        """One follower's funnel; ``spacing = (headway, top speed)`` (the speed guard)."""
         gap = self.number(values["desired_gap"], where["desired_gap"], gt=0)
         if not collision < gap < connectivity:
             raise self.error(
@@ -439,9 +457,17 @@ class _Parser:
                 f"must lie strictly between collision_gap = {collision:g} and "
                 f"connectivity_gap = {connectivity:g}, got {gap:g}",
             )
-        limits = dict(
-            zip(("m_lower", "m_upper"), funnel_bounds(gap, collision, connectivity), strict=True)
-        )
+        headway, top_speed = spacing
+        band = funnel_bounds(gap, collision, connectivity, headway, top_speed)
+        if headway and not band[1] > 0.0:
+            raise self.error(
+                "platoon.headway",
+                f"{where['desired_gap']} + headway * guards.max_speed = {gap:g} + {headway:g} * "
+                f"{top_speed:g} = {gap + headway * top_speed:g} m must be < connectivity_gap = "
+                f"{connectivity:g} m (the desired gap at the top speed must lie in the band; "
+                "lower guards.max_speed to the platoon's top speed, or the headway)",
+            )
+        limits = dict(zip(("m_lower", "m_upper"), band, strict=True))
         bounds = {}
         for key, limit in limits.items():
             if values[key] is None:
@@ -460,7 +486,7 @@ class _Parser:
         return self.build(
             Funnel,
             where["rho_inf"],
-            {"desired_gap": gap, **bounds, "rho_inf": rho_inf, "decay": decay},
+            {"desired_gap": gap, **bounds, "rho_inf": rho_inf, "decay": decay, "headway": headway},
         )
 
     def build(self, cls: type, key: str, values: dict[str, Any]) -> Any:

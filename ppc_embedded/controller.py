@@ -37,6 +37,7 @@ from ppc_embedded.law import (
     modulated_error,
     performance,
     position_decay_floor,
+    spacing_error,
 )
 
 __all__ = ["Cooperation", "Funnel", "Status", "VehicleController", "VelocityFunnel"]
@@ -87,9 +88,13 @@ def _finite_positive(name: str, value: float) -> None:
 
 @dataclass(frozen=True)
 class Funnel:
-    """Position funnel of one gap: ``-m_lower rho(t) < gap - desired_gap < m_upper rho(t)``.
+    """Position funnel of one gap: ``-m_lower rho(t) < e < m_upper rho(t)``.
 
     ``rho`` follows eq. (performance_functions) with ``rho_inf`` in metres and ``decay`` = l.
+    ``e = gap - desired_gap`` (the paper's constant spacing) or, with a time ``headway`` h > 0 [s],
+    ``e = gap - (desired_gap + h max(v, 0))`` with v the follower's own speed
+    (:func:`~ppc_embedded.law.spacing_error`); the bounds then come from
+    :func:`~ppc_embedded.law.funnel_bounds` with the top speed.
     """
 
     desired_gap: float
@@ -97,10 +102,15 @@ class Funnel:
     m_upper: float
     rho_inf: float
     decay: float
+    headway: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("desired_gap", "m_lower", "m_upper", "decay"):
             _finite_positive(name, getattr(self, name))
+        _require(
+            math.isfinite(self.headway) and self.headway >= 0.0,
+            f"headway must be finite and >= 0, got {self.headway!r}",
+        )
         m_max = max(self.m_lower, self.m_upper)
         _require(
             0.0 < self.rho_inf < m_max,
@@ -116,9 +126,10 @@ class Funnel:
         """Normalised performance function, eq. (performance_functions)."""
         return performance(t, 1.0, self.floor, self.decay)
 
-    def contains(self, gap: float, t: float = 0.0) -> bool:
-        """True when ``gap`` is strictly inside the funnel at time ``t``, eq. (pp_inequalities)."""
-        e_p = gap - self.desired_gap
+    def contains(self, gap: float, t: float = 0.0, speed: float = 0.0) -> bool:
+        """True when ``gap`` is strictly inside the funnel at time ``t`` and own ``speed``,
+        eq. (pp_inequalities)."""
+        e_p = spacing_error(gap, self.desired_gap, self.headway, speed)
         rho = self.rho(t)
         return -self.m_lower * rho < e_p < self.m_upper * rho
 
@@ -239,7 +250,9 @@ class VehicleController:
     ``architecture`` is ``"pf"`` (eq. v_d_predecessor_f) or ``"bd"`` (eq. v_d_bidirectional,
     needs ``rear``: the follower's funnel, ``None`` for the last vehicle). ``mode`` is
     ``"dynamic"`` (returns the force u of eq. u) or ``"kinematic"`` (returns v_d, the velocity
-    set-point, as in the paper's robot experiment).
+    set-point, as in the paper's robot experiment). With ``front.headway`` h > 0 (PF, dynamic)
+    the position error is ``e_p = front_gap - (d_0 + h max(speed, 0))`` with this tick's measured
+    speed (constant time-headway spacing; the speed is a sample, so there is no algebraic loop).
 
     After each step the terms of that tick are readable: ``e_p``, ``rho_p``, ``xi_p``,
     ``eps_p``, ``v_d``, ``e_v``, ``rho_v``, ``xi_v``, ``eps_v``, ``output``, ``flags``/``status``,
@@ -271,6 +284,7 @@ class VehicleController:
         "_front_m_upper",
         "_front_floor",
         "_front_decay",
+        "_front_headway",
         "_rear_desired",
         "_rear_m_lower",
         "_rear_m_upper",
@@ -387,6 +401,11 @@ class VehicleController:
         _finite_positive("max_range", max_range)
         _finite_positive("max_speed", max_speed)
         _require(0.0 < funnel_clamp < 1.0, f"funnel_clamp must be in (0, 1), got {funnel_clamp!r}")
+        _require(
+            front.headway == 0.0 or (architecture == "pf" and mode == "dynamic"),
+            "a time headway needs architecture 'pf' and mode 'dynamic' (the own speed input; "
+            "BD's rear term would need the follower's speed)",
+        )
         self.architecture = architecture
         self.mode = mode
         self.front = front
@@ -408,6 +427,7 @@ class VehicleController:
         self._front_m_upper = front.m_upper
         self._front_floor = front.floor
         self._front_decay = front.decay
+        self._front_headway = front.headway
         self._xi_front_min = -front.m_lower * inside
         self._xi_front_max = front.m_upper * inside
         self._bidirectional = rear is not None
@@ -610,6 +630,10 @@ class VehicleController:
             if not self._engaged:
                 self._engaged = True
                 self._t0 = t
+            if self._front_headway:  # constant time headway: d_0 + h v, v measured this tick
+                e_p = spacing_error(front_gap, self._front_desired, self._front_headway, speed)
+            else:
+                e_p = front_gap - self._front_desired
             degraded = switched = False
             if self._cooperative:
                 lost = self._feedforward(t, front_gap, fresh_gap, speed)
@@ -621,8 +645,7 @@ class VehicleController:
                         self._wide_until = t + self._recovery_time
                         switched = True
                     degraded = t < self._wide_until or (
-                        self._degraded
-                        and abs(front_gap - self._front_desired) > self._recovery_error
+                        self._degraded and abs(e_p) > self._recovery_error
                     )
                     if self._degraded and not degraded:  # the nominal funnels re-engage
                         self._t0 = t
@@ -630,7 +653,6 @@ class VehicleController:
                     self._degraded = degraded
             tau = t - self._t0
             rho = 1.0 if degraded else performance(tau, 1.0, self._front_floor, self._front_decay)
-            e_p = front_gap - self._front_desired
             xi = e_p / rho
             if xi >= self._xi_front_max:
                 xi = self._xi_front_max

@@ -26,15 +26,35 @@ __all__ = [
     "modulated_error",
     "performance",
     "position_decay_floor",
+    "spacing_error",
     "transformation_gain",
 ]
 
 
 def funnel_bounds(
-    desired_gap: float, collision_gap: float, connectivity_gap: float
+    desired_gap: float,
+    collision_gap: float,
+    connectivity_gap: float,
+    headway: float = 0.0,
+    top_speed: float = 0.0,
 ) -> tuple[float, float]:
-    """``(m_lower, m_upper)`` from the gap limits, eq. (M_upper+lower)."""
-    return desired_gap - collision_gap, connectivity_gap - desired_gap
+    """``(m_lower, m_upper)`` from the gap limits, eq. (M_upper+lower).
+
+    With a time headway ``h`` (desired gap ``d_0 + h v``, see :func:`spacing_error`) the bounds
+    hold for every speed ``0 <= v <= top_speed``: ``m_lower = d_0 - Delta_col`` (binding at
+    v = 0), ``m_upper = Delta_con - d_0 - h top_speed`` (binding at the top speed).
+    """
+    return desired_gap - collision_gap, connectivity_gap - desired_gap - headway * top_speed
+
+
+def spacing_error(gap: Any, desired_gap: Any, headway: Any, speed: Any) -> Any:
+    """``e = gap - (d_0 + h max(v, 0))``: the constant time-headway spacing error.
+
+    Not in the paper (``h = 0`` is its ``e_p``); the policy of Rajamani, *Vehicle Dynamics and
+    Control*, ch. 7, and Ploeg et al. 2011. ``max(v, 0)`` is written ``(v + |v|) / 2`` (exact in
+    floating point) so that floats and arrays take the same code.
+    """
+    return gap - desired_gap - headway * (0.5 * (speed + abs(speed)))
 
 
 def position_decay_floor(rho_inf: float, m_lower: float, m_upper: float) -> float:

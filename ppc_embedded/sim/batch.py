@@ -22,6 +22,7 @@ from ppc_embedded.law import (
     funnel_term,
     low_pass,
     performance,
+    spacing_error,
 )
 from ppc_embedded.sim.models import uniform_or_array
 
@@ -50,6 +51,7 @@ class BatchController:
         self.decay = uniform_or_array([x.decay for x in f])
         self.kp = uniform_or_array(config.kp)
         self.kv = uniform_or_array(config.kv)
+        self.headway = config.headway  # s; PF, dynamic mode only (config enforces it)
         inside = 1.0 - config.guards.funnel_clamp
         self.xi_min = -self.m_lower * inside
         self.xi_max = self.m_upper * inside
@@ -175,8 +177,15 @@ class BatchController:
         self.v_ff, self.a_ff = v_ff, a_ff
         return lost * V2V_LOST
 
-    def position_terms(self, t, gaps: np.ndarray, wide=None):
-        """Per-vehicle ``rho^-1 r eps`` of the gaps, with clamping; returns (term, e, rho, hit).
+    def spacing_errors(self, gaps: np.ndarray, speeds: np.ndarray) -> np.ndarray:
+        """``e_p`` of the front gaps: ``gap - d_0``, or ``gap - (d_0 + h max(v, 0))``."""
+        if self.headway:
+            return spacing_error(gaps, self.desired, self.headway, speeds)
+        return gaps - self.desired
+
+    def position_terms(self, t, e_p: np.ndarray, wide=None):
+        """Per-vehicle ``rho^-1 r eps`` of the spacing errors ``e_p``, with clamping; returns
+        (term, e_p, rho, hit).
 
         ``t``: time since engagement (scalar or per vehicle); ``wide``: vehicles whose funnel
         is widened to ``rho = 1`` (the degraded mode of ``Cooperation.fallback = hold``).
@@ -184,7 +193,6 @@ class BatchController:
         rho = performance(t, 1.0, self.floor, self.decay, xp=np)
         if wide is not None:
             rho = np.where(wide, 1.0, rho)
-        e_p = gaps - self.desired
         raw = e_p / rho
         xi = np.minimum(np.maximum(raw, self.xi_min), self.xi_max)
         hit = (raw >= self.xi_max) | (raw <= self.xi_min)
@@ -201,6 +209,7 @@ class BatchController:
         """
         co = self.cooperation
         tau, kp, wide, cooperative = t, self.kp, None, 0
+        e_p = self.spacing_errors(front_gaps, speeds)
         if co is not None:
             cooperative = self.feedforward(t, front_gaps, speeds)
             switched = None
@@ -209,16 +218,14 @@ class BatchController:
                 back = ~lost & (self.wide_until == np.inf)  # V2V is back: wide for a while
                 self.wide_until[lost] = np.inf
                 self.wide_until[back] = t + co.recovery_time
-                wide = (t < self.wide_until) | (
-                    self.degraded & (np.abs(front_gaps - self.desired) > self.rho_inf)
-                )
+                wide = (t < self.wide_until) | (self.degraded & (np.abs(e_p) > self.rho_inf))
                 renewed = self.degraded & ~wide
                 self.t0[renewed] = t  # the nominal funnels re-engage
                 switched = back | renewed
                 self.degraded = wide
                 tau = t - self.t0
                 kp = np.where(wide, co.fallback_kp, self.kp)
-        term, e_p, rho_p, violated = self.position_terms(tau, front_gaps, wide)
+        term, e_p, rho_p, violated = self.position_terms(tau, e_p, wide)
         if self.bidirectional:
             # row i of S^T: minus follower i+1's term, evaluated with i+1's funnel
             if rear_gaps is None and wide is None:
@@ -227,7 +234,7 @@ class BatchController:
                 rear = front_gaps if rear_gaps is None else _shift_in(rear_gaps)
                 own_wide = None if wide is None else _shift_in(wide)
                 rear_term, _, _, rear_hit = self.position_terms(
-                    _shift_in(np.broadcast_to(tau, (self.n,))), rear, own_wide
+                    _shift_in(np.broadcast_to(tau, (self.n,))), rear - self.desired, own_wide
                 )
             # in place: both are fresh arrays, and numpy buffers the overlap when the rear
             # term is the front term itself

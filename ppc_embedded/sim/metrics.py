@@ -13,7 +13,8 @@ The ratio is >= 1 by construction (i = 1 is in the max). The tolerance absorbs t
 heterogeneous vehicles with their own disturbances give a string that does not amplify;
 a string-unstable platoon grows its errors geometrically and leaves it far behind.
 ``Delta_i(t) = Delta_i + headway v_i(t)`` for a constant time-headway policy (``headway = 0``:
-the paper's constant spacing).
+the paper's constant spacing). The funnel margins use the config's own spacing
+(``platoon.headway``, :func:`~ppc_embedded.law.spacing_error`).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ import numpy as np
 
 from ppc_embedded.config import PlatoonConfig
 from ppc_embedded.controller import Status
-from ppc_embedded.law import funnel_margin, performance
+from ppc_embedded.law import funnel_margin, performance, spacing_error
 from ppc_embedded.sim.models import uniform_or_array
 
 __all__ = ["STRING_TOLERANCE", "Metrics", "Tracker", "string_amplification"]
@@ -76,11 +77,13 @@ class Tracker:
         config: PlatoonConfig,
         t_s: float,
         t_end: float = math.inf,
-        headway: float = 0.0,
+        headway: float | None = None,
         engaged_at: np.ndarray | None = None,
     ) -> None:
-        """``engaged_at``: per follower, the time its controller engaged (its funnel's t = 0;
-        default 0 for all); earlier samples are outside any funnel and not judged by it."""
+        """``headway``: the spacing policy of the string-stability errors (None: the config's
+        ``platoon.headway``, which the funnel margins always use); ``engaged_at``: per follower,
+        the time its controller engaged (its funnel's t = 0; default 0 for all); earlier samples
+        are outside any funnel and not judged by it."""
         f = config.funnels
         n = config.vehicles
         # one float where all followers share a parameter: the funnels of a chunk then cost one
@@ -105,7 +108,8 @@ class Tracker:
         self.e_ts = 0.0
         self.e_ss = 0.0
         self.n = n
-        self.headway = headway
+        self.funnel_headway = config.headway
+        self.headway = config.headway if headway is None else headway
         self.peak_error = np.zeros(n)
         self.square_error = np.zeros(n)  # integral of e_i^2 over t >= t_s
         self.settled_ticks = 0
@@ -119,7 +123,11 @@ class Tracker:
         gaps = p[:, :-1] - p[:, 1:]
         since = t[:, None] - self.engaged_at
         rho = performance(np.maximum(since, 0.0), 1.0, self.floor, self.decay, xp=np)
-        margin = funnel_margin((gaps - self.desired) / rho, self.m_lower, self.m_upper, xp=np)
+        if self.funnel_headway:
+            e_p = spacing_error(gaps, self.desired, self.funnel_headway, v[:, 1:])
+        else:
+            e_p = gaps - self.desired
+        margin = funnel_margin(e_p / rho, self.m_lower, self.m_upper, xp=np)
         before = since < 0.0
         if before.any():
             margin[np.broadcast_to(before, margin.shape)] = np.inf
