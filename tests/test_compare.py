@@ -6,19 +6,25 @@ import numpy as np
 import pytest
 
 from ppc_embedded import load_config
-from ppc_embedded.cli import main
+from ppc_embedded.cli import build_parser, main
+from ppc_embedded.config import ConfigError
 from ppc_embedded.controller import Status
 from ppc_embedded.sim.baseline import (
     ACC,
     CACC,
     LAWS,
+    LINEAR_GAINS,
+    PLEXE_GAINS,
     LinearBaseline,
     LongitudinalLaw,
     PloegCACC,
+    gain_set,
+    parse_gain_set,
 )
 from ppc_embedded.sim.compare import (
     Case,
     _metrics_with_headway,
+    cases_of,
     comparison_config,
     run_case,
     sigma_min_s,
@@ -193,3 +199,95 @@ def test_v2v_delay_reaches_cooperative_ppc_configs():
         for delay in (None, 0.3)
     ]
     assert rows[0]["E_ss"] != rows[1]["E_ss"]
+
+
+def _compare_args(*extra: str):
+    argv = ["compare", PF_100HZ, "--vehicles", "3", *extra]
+    return build_parser(argv).parse_args(argv)
+
+
+def test_plexe_gains_are_the_default_and_the_laws_defaults(small):
+    plant, _ = build_plant(small)
+    assert PLEXE_GAINS["acc"] == {"headway": ACC(small, plant).headway, "lam": 0.1}
+    assert PLEXE_GAINS["ploeg"] == {"headway": 0.5, "kp": 0.2, "kd": 0.7}
+    assert PLEXE_GAINS["linear-bd"] == dict(zip(("kp", "kv"), LINEAR_GAINS["bd"], strict=True))
+    assert gain_set("plexe") == PLEXE_GAINS
+    cases = {(c.method, c.architecture): dict(c.law_gains) for c in cases_of(_compare_args())}
+    assert _compare_args().baseline_gains == "plexe"
+    assert cases[("cacc", "pf")] == {"c1": 0.5, "xi": 1.0, "omega_n": 0.2}
+    assert cases[("linear", "pf")] == {"kp": 64.0, "kv": 64.0}
+    assert cases[("ppc", "bd")] == {}
+    # a case without gains (as before the option) runs with Plexe's
+    row = run_case(Case(PF_100HZ, "ploeg", "pf", 2, 100.0, 2.0, 1.0, 1))
+    assert row["gains"] == "headway=0.5 kp=0.2 kd=0.7"
+
+
+def test_the_tuned_gain_set_is_shipped_valid_and_differs_from_plexe():
+    tuned = gain_set("tuned")
+    assert set(tuned) == set(PLEXE_GAINS)
+    for law in ("acc", "cacc", "ploeg"):
+        assert tuned[law] != PLEXE_GAINS[law], law
+    cases = cases_of(_compare_args("--baseline-gains", "tuned", "--methods", "cacc"))
+    assert [dict(c.law_gains) for c in cases] == [tuned["cacc"]]
+
+
+def test_a_gain_file_reaches_the_laws_and_keeps_plexe_for_the_rest(tmp_path, small):
+    path = tmp_path / "gains.yaml"
+    path.write_text("cacc: {omega_n: 3.0}\nlinear-pf: {kp: 16, kv: 8}\n", encoding="utf-8")
+    cases = cases_of(_compare_args("--baseline-gains", str(path), "--methods", "cacc", "linear"))
+    gains = {(c.method, c.architecture): dict(c.law_gains) for c in cases}
+    assert gains[("cacc", "pf")] == {"c1": 0.5, "xi": 1.0, "omega_n": 3.0}
+    assert gains[("linear", "pf")] == {"kp": 16.0, "kv": 8.0}
+    assert gains[("linear", "bd")] == PLEXE_GAINS["linear-bd"]
+    plant, _ = build_plant(small)
+    law = CACC(small, plant, **gains[("cacc", "pf")])
+    assert law.alpha[-1] == pytest.approx(-9.0)  # -omega_n^2
+    row = run_case(cases[0]._replace(duration=2.0, t_s=1.0, n=2))
+    assert row["gains"] == "c1=0.5 xi=1 omega_n=3"
+    linear = next(c for c in cases if c.method == "linear" and c.architecture == "pf")
+    row = run_case(linear._replace(duration=2.0, t_s=1.0, n=2))
+    assert (row["kp"], row["kv"]) == (16.0, 8.0)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("pid: {kp: 1}", "pid: unknown law"),
+        ("acc: {kp: 1}", "acc.kp: unknown gain"),
+        ("acc: {lam: .nan}", "acc.lam: must be finite and > 0"),
+        ("cacc: {omega_n: .inf}", "cacc.omega_n: must be finite and > 0"),
+        ("ploeg: {kd: 0}", "ploeg.kd: must be finite and > 0"),
+        ("linear-bd: {kv: -4}", "linear-bd.kv: must be finite and > 0"),
+        ("ploeg: {headway: fast}", "ploeg.headway: expected a number"),
+        ("acc: {lam: true}", "acc.lam: expected a number"),
+        ("cacc: {xi: 0.5}", "cacc.xi: must be >= 1"),
+        ("cacc: {c1: 1.5}", "cacc.c1: must be <= 1"),
+        ("acc: 4", "acc: expected a mapping"),
+        ("[acc]", "expected a mapping law"),
+        ("acc: {lam: [", "not valid YAML"),
+    ],
+)
+def test_a_bad_gain_file_is_one_clear_error_naming_the_key(tmp_path, capsys, text, message):
+    path = tmp_path / "gains.yaml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(ConfigError) as error:
+        gain_set(str(path))
+    assert str(error.value).startswith(f"{path}: ") and message in str(error.value)
+    argv = ["compare", PF_100HZ, "--vehicles", "3", "--baseline-gains", str(path)]
+    assert main([*argv, "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and message in err and "Traceback" not in err
+
+
+def test_a_missing_gain_file_is_a_config_error(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read"):
+        gain_set(str(tmp_path / "nope.yaml"))
+    assert parse_gain_set({}) == PLEXE_GAINS
+
+
+def test_tuned_cacc_holds_where_plexes_default_collides():
+    """The 15 % model error leaves an acceleration bias; the tuned gap loop rejects it (the
+    Plexe-default run of the same case collides: test_plexe_cacc_needs_an_accurate_...)."""
+    tuned = tuple(gain_set("tuned")["cacc"].items())
+    row = run_case(Case(PF_100HZ, "cacc", "pf", 10, 100.0, 60.0, 10.0, 1, law_gains=tuned))
+    assert not row["collision"] and row["min_gap"] > 3.5 and row["max_gap"] < 4.5

@@ -25,7 +25,9 @@ model_error, 1 + model_error]`` (the disturbance is not compensated), clipped to
   ``_ploeg``). The leader sends its acceleration as its ``u_0``.
 
 Default gains are Plexe's defaults (``MSCFModel_CC``: C1 = 0.5, xi = 1, omega_n = 0.2,
-lambda = 0.1, Ploeg h = 0.5 s, kp = 0.2, kd = 0.7). Accelerations are measured as the speed
+lambda = 0.1, Ploeg h = 0.5 s, kp = 0.2, kd = 0.7). Other gain sets are data (:func:`gain_set`:
+``tuned`` = ``config/baselines/tuned_100hz.yaml``, found by ``benchmarks/tune_baselines.py``
+for the Section V-A plant at 100 Hz, or a YAML file). Accelerations are measured as the speed
 change over the last tick (an accelerometer). V2V goes through :class:`ppc_embedded.sim.v2v.
 Channel` with the config's ``simulation.v2v`` (delay, multi-hop delay of the leader's state,
 loss, outage; ``v2v_delay`` overrides the delay); a message sent in a tick is used in the next
@@ -37,15 +39,32 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+import yaml
 
-from ppc_embedded.config import PlatoonConfig
+from ppc_embedded.config import ConfigError, PlatoonConfig
 from ppc_embedded.controller import Status
+from ppc_embedded.resources import shipped_path
 from ppc_embedded.sim.models import DynamicVehicles, Plant
 from ppc_embedded.sim.v2v import Channel, v2v_spec
 
-__all__ = ["ACC", "CACC", "LAWS", "LINEAR_GAINS", "LinearBaseline", "LongitudinalLaw", "PloegCACC"]
+__all__ = [
+    "ACC",
+    "CACC",
+    "GAIN_SETS",
+    "LAWS",
+    "LINEAR_GAINS",
+    "PLEXE_GAINS",
+    "LinearBaseline",
+    "LongitudinalLaw",
+    "PloegCACC",
+    "gain_set",
+    "parse_gain_set",
+]
 
 # Tuned once at N = 10 on the Section V-A scenario at 1 kHz, seed 1, by `ppc compare
 # --tune-baseline --rate 1000`: grid kp in {1, 2, 4, ..., 64}, kv in {2, 4, ..., 64}, minimising
@@ -244,3 +263,63 @@ class PloegCACC(LongitudinalLaw):
 
 
 LAWS = {"acc": ACC, "cacc": CACC, "ploeg": PloegCACC}
+
+
+# The gains of every baseline by row name (keyword arguments of the law): Plexe's defaults for the
+# Plexe laws, LINEAR_GAINS for the linear ones. A gain set maps some of these rows to some keys.
+PLEXE_GAINS: dict[str, dict[str, float]] = {
+    "acc": {"headway": 1.2, "lam": 0.1},
+    "cacc": {"c1": 0.5, "xi": 1.0, "omega_n": 0.2},
+    "ploeg": {"headway": 0.5, "kp": 0.2, "kd": 0.7},
+    **{f"linear-{a}": {"kp": kp, "kv": kv} for a, (kp, kv) in LINEAR_GAINS.items()},
+}
+GAIN_SETS = {"plexe": None, "tuned": "baselines/tuned_100hz.yaml"}  # name -> shipped file
+
+
+def parse_gain_set(data: Any, source: str = "<gains>") -> dict[str, dict[str, float]]:
+    """Validate a gain set (``{law: {key: value}}``, e.g. from YAML) into the full gains of every
+    row of :data:`PLEXE_GAINS`; rows and keys it does not give keep Plexe's defaults.
+
+    Raises :class:`ConfigError` naming ``source: law.key: reason`` for an unknown law or key, a
+    value that is not a finite positive number, ``xi < 1`` or ``c1 > 1`` (CACC, eq. 7.39).
+    """
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{source}: expected a mapping law -> {{gain: value}}")
+    gains = {law: dict(values) for law, values in PLEXE_GAINS.items()}
+    for law, values in data.items():
+        if law not in gains:
+            raise ConfigError(f"{source}: {law}: unknown law (known: {', '.join(gains)})")
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"{source}: {law}: expected a mapping gain -> value")
+        for key, value in values.items():
+            name = f"{source}: {law}.{key}"
+            if key not in gains[law]:
+                raise ConfigError(f"{name}: unknown gain (known: {', '.join(gains[law])})")
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ConfigError(f"{name}: expected a number, got {value!r}")
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f"{name}: must be finite and > 0, got {value!r}")
+            gains[law][key] = float(value)
+    cacc = gains["cacc"]
+    if cacc["xi"] < 1.0:
+        raise ConfigError(f"{source}: cacc.xi: must be >= 1 (sqrt(xi^2 - 1)), got {cacc['xi']}")
+    if cacc["c1"] > 1.0:
+        raise ConfigError(f"{source}: cacc.c1: must be <= 1 (weight 1 - C1), got {cacc['c1']}")
+    return gains
+
+
+def gain_set(choice: str) -> dict[str, dict[str, float]]:
+    """The baselines' gains: ``plexe`` (Plexe's defaults, the 1 kHz linear gains), ``tuned``
+    (the shipped ``baselines/tuned_100hz.yaml``) or the path of a YAML gain set."""
+    if choice in GAIN_SETS and GAIN_SETS[choice] is None:
+        return parse_gain_set({}, choice)
+    path = shipped_path(GAIN_SETS[choice]) if choice in GAIN_SETS else Path(choice)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML: {' '.join(str(exc).split())}") from exc
+    return parse_gain_set(data, str(path))

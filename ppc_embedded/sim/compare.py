@@ -4,8 +4,11 @@ Rows: PPC-PF/BD with the comparative-study settings of the paper's Section V-B (
 gains, ``rho_inf = 0.5 sigma_min(S) / sqrt(N)``, convergence ``exp(-2 t)`` for rho_p and rho_v),
 PPC with given configs as they are (``--ppc CONFIG``, re-sized to N), the linear PF/BD laws
 (gains tuned once at N = 10, ``--tune-baseline`` repeats that search) and the Plexe laws (ACC,
-PATH CACC, Ploeg's CACC; :mod:`ppc_embedded.sim.baseline`). Everything runs in the sampled-data
-mode at ``--rate`` on the same vehicles (seeded), in parallel over the machine's cores.
+PATH CACC, Ploeg's CACC; :mod:`ppc_embedded.sim.baseline`). ``--baseline-gains`` chooses the
+baselines' gains: ``plexe`` (default: Plexe's defaults, the 1 kHz linear gains), ``tuned`` (tuned
+for this plant at 100 Hz by ``benchmarks/tune_baselines.py``) or a YAML gain set. Everything
+runs in the sampled-data mode at ``--rate`` on the same vehicles (seeded), in parallel over
+the machine's cores.
 
 Per row: E_ts and E_ss (eqs. metric, metric2), the string amplification (``sim.metrics``), peak
 abs(u), min/max gap, collision (a gap <= Delta_col). Errors are measured against each law's own
@@ -27,7 +30,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ppc_embedded.config import PlatoonConfig, load_config
-from ppc_embedded.sim.baseline import LAWS, LINEAR_GAINS, LinearBaseline
+from ppc_embedded.sim.baseline import GAIN_SETS, LAWS, LinearBaseline, gain_set
 from ppc_embedded.sim.engine import simulate
 from ppc_embedded.sim.metrics import Tracker
 from ppc_embedded.sim.v2v import v2v_spec
@@ -55,6 +58,7 @@ class Case(NamedTuple):
     u_max: float | None = None  # limits.output override [N]
     v2v_delay: float | None = None  # s (at least one tick); None: the config's simulation.v2v
     model_error: float = 0.15  # the baselines' feedback-linearisation model error
+    law_gains: tuple[tuple[str, float], ...] = ()  # a baseline's gains (keyword, value); () Plexe's
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -91,6 +95,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         default=0.15,
         help="relative error of the baselines' mass and drag model (feedback linearisation)",
+    )
+    parser.add_argument(
+        "--baseline-gains",
+        default="plexe",
+        metavar="|".join(GAIN_SETS) + "|FILE",
+        help="gains of the baselines: Plexe's defaults (and the 1 kHz linear gains), the gains "
+        "tuned for the Section V-A plant at 100 Hz, or a YAML file {law: {gain: value}} "
+        "(laws acc, cacc, ploeg, linear-pf, linear-bd; default: plexe)",
     )
     parser.add_argument(
         "--jobs", type=int, default=os.cpu_count() or 1, help="Dask workers on this machine"
@@ -151,8 +163,11 @@ def run_case(case: tuple) -> dict:
         kp, kv = case.gains
         if method == "ppc":
             config = config.replace("gains", kp=kp, kv=kv)
+    law_gains = dict(case.law_gains)
+    if not law_gains and (method == "linear" or method in LAWS):
+        law_gains = gain_set("plexe")[_row_name(method, case.architecture)]
     if method == "linear":
-        kp, kv = case.gains or LINEAR_GAINS[case.architecture]
+        kp, kv = case.gains or (law_gains["kp"], law_gains["kv"])
 
         def factory(cfg, plant):
             return LinearBaseline(cfg, plant, kp, kv, seed=case.seed, model_error=case.model_error)
@@ -162,7 +177,12 @@ def run_case(case: tuple) -> dict:
 
         def factory(cfg, plant):
             return LAWS[method](
-                cfg, plant, seed=case.seed, v2v_delay=case.v2v_delay, model_error=case.model_error
+                cfg,
+                plant,
+                **law_gains,
+                seed=case.seed,
+                v2v_delay=case.v2v_delay,
+                model_error=case.model_error,
             )
 
     started = time.perf_counter()
@@ -204,6 +224,8 @@ def run_case(case: tuple) -> dict:
         "rho_inf": config.funnels[0].rho_inf,
         "kp": kp,
         "kv": kv,
+        "gains": " ".join(f"{k}={v:g}" for k, v in law_gains.items()),  # "" for PPC
+        "max_steady_error": float(m.peak_error.max()),
         "wall_s": time.perf_counter() - started,
     }
 
@@ -216,14 +238,27 @@ def _metrics_with_headway(result, headway: float, t_s: float):
     return tracker.metrics()
 
 
+def _row_name(method: str, architecture: str) -> str:
+    """The baseline's name in a gain set (``acc``, ``linear-pf``, ...)."""
+    return f"linear-{architecture}" if method == "linear" else method
+
+
 def cases_of(args: argparse.Namespace) -> list[Case]:
     """The runs of ``ppc compare``: each method on each architecture it has, for each N."""
     methods = [(m, a) for m in args.methods for a in (("pf",) if m in LAWS else ("pf", "bd"))]
     methods += [(f"ppc:{path}", load_config(path).architecture) for path in args.ppc]
     common = (args.rate, args.duration, args.t_s, args.seed, None, args.u_max, args.v2v_delay)
     common += (args.model_error,)
+    gains = gain_set(args.baseline_gains)
     return [
-        Case(args.config, method, arch, n, *common)
+        Case(
+            args.config,
+            method,
+            arch,
+            n,
+            *common,
+            tuple(gains.get(_row_name(method, arch), {}).items()),
+        )
         for (method, arch), n in itertools.product(methods, args.vehicles)
     ]
 
@@ -286,6 +321,7 @@ def format_table(rows: list[dict], args: argparse.Namespace) -> str:
         f"sampled at {args.rate:g} Hz, T = {args.duration:g} s, t_s = {args.t_s:g} s"
         + (f", abs(u) <= {args.u_max:g} N" if args.u_max is not None else "")
         + f", baselines' model error {100 * args.model_error:g}%"
+        + f", baseline gains {args.baseline_gains}"
         + "; E_ts, E_ss: eqs. metric, metric2; amp: max_i ||e_i|| / ||e_1|| after t_s",
         f"{'law':30s} {'N':>4s} {'E_ts':>9s} {'E_ss':>9s} {'amp_inf':>8s} {'amp_l2':>8s} "
         f"{'peak|u| kN':>10s} {'min gap':>8s} {'max gap':>8s}  verdict",
