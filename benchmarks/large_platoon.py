@@ -8,6 +8,7 @@ restored at 60 s (for these the nominal funnel is left on purpose while degraded
 verdict is the gap band: no collision, no gap above Delta_con).
 
     python benchmarks/large_platoon.py [--seeds 1-10] [--vehicles 10 25 50 100 150]
+                                       [--rho-inf 0.05 --kp 0.0125]   (the config's by default)
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ def run(config, seed: int, v2v: V2VSpec | None = None) -> dict:
         "margin": float(m.position_margin.min()),
         "peak_u": float(m.max_abs_output.max()),
         "amplification": float(peak.max() / peak[0]),
+        "amplification_l2": float(m.amplification_l2),
         "worst_error": float(peak.max()),
         "e_ss": float(m.e_ss),
         "min_gap": float(m.min_gap.min()),
@@ -59,12 +61,20 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=seeds, default=seeds("1-10"), help="e.g. 1-10")
     parser.add_argument("--vehicles", type=int, nargs="+", default=[10, 25, 50, 100, 150])
+    parser.add_argument("--rho-inf", type=float, help="funnel.rho_inf instead of the config's")
+    parser.add_argument("--kp", type=float, help="gains.kp instead of the config's")
     args = parser.parse_args()
     base = load_config(CONFIG)
+    if args.rho_inf is not None:
+        base = base.replace("funnel", rho_inf=args.rho_inf)
+    if args.kp is not None:
+        base = base.replace("gains", kp=args.kp)
+    print(f"rho_inf {base.funnels[0].rho_inf:g} m, kp {base.kp[0]:g}")
     print(f"{CONFIG.name}: {base.rate_hz:g} Hz, |u| <= {base.output_limit:g} N, seeds {args.seeds}")
     print(
         f"{'N':>4} {'held':>6} {'margin':>7} {'peak|u| N':>10} {'amplif.':>8} "
-        f"{'worst |e| m':>11} {'vs N0':>6} {'E_ss':>9} {'gaps m':>13} {'s/run':>6}"
+        f"{'amp<=1':>6} {'L2 amp':>6} {'worst |e| m':>11} {'vs N0':>6} {'E_ss':>9} "
+        f"{'gaps m':>13} {'s/run':>6}"
     )
     reference = None
     for n in args.vehicles:
@@ -78,7 +88,9 @@ def main() -> None:
         print(
             f"{n:4d} {held:3d}/{len(runs):<2d} {min(r['margin'] for r in runs):7.3f} "
             f"{max(r['peak_u'] for r in runs):10.0f} "
-            f"{max(r['amplification'] for r in runs):8.3f} {worst:11.4f} "
+            f"{max(r['amplification'] for r in runs):8.3f} "
+            f"{sum(r['amplification'] <= 1.0 for r in runs):3d}/{len(runs):<2d} "
+            f"{max(r['amplification_l2'] for r in runs):6.3f} {worst:11.4f} "
             f"{worst / reference:6.3f} {np.mean([r['e_ss'] for r in runs]):9.2f} "
             f"{min(r['min_gap'] for r in runs):6.3f}-{max(r['max_gap'] for r in runs):6.3f} "
             f"{seconds:6.2f}"
