@@ -459,13 +459,15 @@ class _Parser:
             )
         headway, top_speed = spacing
         band = funnel_bounds(gap, collision, connectivity, headway, top_speed)
-        if headway and not band[1] > 0.0:
+        if headway and not min(band) > 0.0:
+            reach = headway * top_speed
             raise self.error(
                 "platoon.headway",
-                f"{where['desired_gap']} + headway * guards.max_speed = {gap:g} + {headway:g} * "
-                f"{top_speed:g} = {gap + headway * top_speed:g} m must be < connectivity_gap = "
-                f"{connectivity:g} m (the desired gap at the top speed must lie in the band; "
-                "lower guards.max_speed to the platoon's top speed, or the headway)",
+                f"{where['desired_gap']} -+ headway * guards.max_speed = {gap:g} -+ {headway:g} "
+                f"* {top_speed:g} = {gap - reach:g}..{gap + reach:g} m must lie inside "
+                f"(collision_gap, connectivity_gap) = ({collision:g}, {connectivity:g}) m (the "
+                "desired gap at every admitted speed; lower guards.max_speed to the platoon's "
+                "top speed, or the headway)",
             )
         limits = dict(zip(("m_lower", "m_upper"), band, strict=True))
         bounds = {}

@@ -92,7 +92,7 @@ class Funnel:
 
     ``rho`` follows eq. (performance_functions) with ``rho_inf`` in metres and ``decay`` = l.
     ``e = gap - desired_gap`` (the paper's constant spacing) or, with a time ``headway`` h > 0 [s],
-    ``e = gap - (desired_gap + h max(v, 0))`` with v the follower's own speed
+    ``e = gap - (desired_gap + h v)`` with v the follower's own speed
     (:func:`~ppc_embedded.law.spacing_error`); the bounds then come from
     :func:`~ppc_embedded.law.funnel_bounds` with the top speed.
     """
@@ -251,7 +251,7 @@ class VehicleController:
     needs ``rear``: the follower's funnel, ``None`` for the last vehicle). ``mode`` is
     ``"dynamic"`` (returns the force u of eq. u) or ``"kinematic"`` (returns v_d, the velocity
     set-point, as in the paper's robot experiment). With ``front.headway`` h > 0 (PF, dynamic)
-    the position error is ``e_p = front_gap - (d_0 + h max(speed, 0))`` with this tick's measured
+    the position error is ``e_p = front_gap - (d_0 + h speed)`` with this tick's measured
     speed (constant time-headway spacing; the speed is a sample, so there is no algebraic loop).
 
     After each step the terms of that tick are readable: ``e_p``, ``rho_p``, ``xi_p``,

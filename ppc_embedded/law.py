@@ -41,20 +41,22 @@ def funnel_bounds(
     """``(m_lower, m_upper)`` from the gap limits, eq. (M_upper+lower).
 
     With a time headway ``h`` (desired gap ``d_0 + h v``, see :func:`spacing_error`) the bounds
-    hold for every speed ``0 <= v <= top_speed``: ``m_lower = d_0 - Delta_col`` (binding at
-    v = 0), ``m_upper = Delta_con - d_0 - h top_speed`` (binding at the top speed).
+    hold for every speed ``|v| <= top_speed``: ``m_lower = d_0 - h top_speed - Delta_col``,
+    ``m_upper = Delta_con - d_0 - h top_speed``.
     """
-    return desired_gap - collision_gap, connectivity_gap - desired_gap - headway * top_speed
+    reach = headway * top_speed
+    return desired_gap - collision_gap - reach, connectivity_gap - desired_gap - reach
 
 
 def spacing_error(gap: Any, desired_gap: Any, headway: Any, speed: Any) -> Any:
-    """``e = gap - (d_0 + h max(v, 0))``: the constant time-headway spacing error.
+    """``e = gap - (d_0 + h v)``: the constant time-headway spacing error (floats or arrays).
 
     Not in the paper (``h = 0`` is its ``e_p``); the policy of Rajamani, *Vehicle Dynamics and
-    Control*, ch. 7, and Ploeg et al. 2011. ``max(v, 0)`` is written ``(v + |v|) / 2`` (exact in
-    floating point) so that floats and arrays take the same code.
+    Control*, ch. 7, and Ploeg et al. 2011. Not clamped at ``v < 0``: a vehicle rocking about
+    standstill keeps the damping ``h`` gives (measured: with ``max(v, 0)`` the tail of an N = 150
+    string oscillated at up to -2.5 m/s before the start wave reached it and lost a funnel).
     """
-    return gap - desired_gap - headway * (0.5 * (speed + abs(speed)))
+    return gap - desired_gap - headway * speed
 
 
 def position_decay_floor(rho_inf: float, m_lower: float, m_upper: float) -> float:

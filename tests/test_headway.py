@@ -39,15 +39,15 @@ def document(headway=0.1, vehicles=3, cooperative=None, **platoon):
 
 def test_spacing_error_by_hand():
     assert spacing_error(6.0, 4.0, 0.1, 15.0) == pytest.approx(0.5)  # 6 - (4 + 0.1 * 15)
-    assert spacing_error(6.0, 4.0, 0.1, -3.0) == 2.0  # reversing: the standstill gap d_0
+    assert spacing_error(6.0, 4.0, 0.1, -3.0) == pytest.approx(2.3)  # reversing: 4 - 0.3
     assert spacing_error(6.0, 4.0, 0.0, 15.0) == 6.0 - 4.0
     got = spacing_error(np.array([6.0, 6.0]), 4.0, 0.1, np.array([15.0, -3.0]))
-    np.testing.assert_allclose(got, [0.5, 2.0])
+    np.testing.assert_allclose(got, [0.5, 2.3])
 
 
 def test_funnel_bounds_with_headway_by_hand():
     m_lower, m_upper = funnel_bounds(4.0, 0.2, 7.8, 0.1, 30.0)
-    assert m_lower == pytest.approx(3.8)  # binding at standstill: gap > 4 - 3.8 = Delta_col
+    assert m_lower == pytest.approx(0.8)  # binding at -30 m/s: gap > 4 - 3 - 0.8 = Delta_col
     assert m_upper == pytest.approx(0.8)  # binding at 30 m/s: gap < 4 + 3 + 0.8 = Delta_con
     assert funnel_bounds(4.0, 0.2, 7.8) == (4.0 - 0.2, 7.8 - 4.0)  # the paper's, unchanged
 
@@ -56,14 +56,15 @@ def test_config_headway_sets_bounds_from_the_speed_guard():
     config = parse_config(document(headway=0.1))
     assert config.headway == 0.1
     f = config.funnel(1)
-    assert (f.headway, f.m_lower) == (0.1, pytest.approx(3.8))
+    assert (f.headway, f.m_lower) == (0.1, pytest.approx(0.8))
     assert f.m_upper == pytest.approx(0.8)
     # every admitted speed keeps the funnel at rho = 1 inside (Delta_col, Delta_con)
-    for v in (0.0, 10.0, 30.0):
+    for v in (-30.0, 0.0, 10.0, 30.0):
         low = f.desired_gap + 0.1 * v - f.m_lower
         high = f.desired_gap + 0.1 * v + f.m_upper
         assert low >= 0.2 - 1e-12 and high <= 7.8 + 1e-12
     assert f.contains(4.5, 0.0, 0.0) and not f.contains(4.9, 0.0, 0.0)  # e = 0.9 > m_upper
+    assert f.contains(3.5, 0.0, 0.0) and not f.contains(3.1, 0.0, 0.0)  # e = -0.9 < -m_lower
     assert f.contains(7.5, 0.0, 30.0) and not f.contains(7.9, 0.0, 30.0)
 
 
@@ -82,7 +83,7 @@ def test_headway_defaults_to_the_papers_constant_spacing():
         ({"headway": math.nan}, "platoon.headway: must be finite"),
         ({"headway": math.inf}, "platoon.headway: must be finite"),
         ({"headway": "1s"}, "platoon.headway: must be a number"),
-        ({"headway": 0.2}, "platoon.headway: platoon.desired_gap + headway * guards.max_speed"),
+        ({"headway": 0.2}, "platoon.headway: platoon.desired_gap -+ headway * guards.max_speed"),
         ({"headway": 0.1, "architecture": "bd"}, "platoon.headway: a time headway needs"),
         ({"headway": 0.1, "mode": "kinematic"}, "platoon.headway: a time headway needs"),
     ],
@@ -107,11 +108,11 @@ def test_m_upper_override_beyond_the_headway_bound_is_rejected():
 
 
 def test_controller_rejects_headway_without_own_speed():
-    funnel = Funnel(4.0, 3.8, 0.8, 0.5, 0.3, headway=0.1)
+    funnel = Funnel(4.0, 0.8, 0.8, 0.5, 0.3, headway=0.1)
     with pytest.raises(ValueError, match="time headway needs"):
         VehicleController(funnel, kp=1.0, mode="kinematic")
     with pytest.raises(ValueError, match="headway must be finite"):
-        Funnel(4.0, 3.8, 0.8, 0.5, 0.3, headway=-1.0)
+        Funnel(4.0, 0.8, 0.8, 0.5, 0.3, headway=-1.0)
 
 
 def test_controller_step_by_hand():
@@ -155,8 +156,8 @@ def assert_batch_matches_vehicles(config, steps=80, seed=5, v2v=False):
     saw = 0
     for k in range(steps):
         t = 0.01 * k
-        speeds = rng.normal(8.0, 6.0, n)  # some negative: the spacing uses max(v, 0)
-        gaps = desired + config.headway * np.maximum(speeds, 0) + rng.normal(0, 0.3, n)
+        speeds = rng.normal(8.0, 6.0, n)
+        gaps = desired + config.headway * speeds + rng.normal(0, 0.3, n)
         if k % 9 == 0:
             gaps = gaps + rng.normal(0, 3.0, n)  # far outside: clamped
         gaps = np.clip(gaps, 0.0, None)
@@ -177,7 +178,7 @@ def assert_batch_matches_vehicles(config, steps=80, seed=5, v2v=False):
 
 def test_batch_equals_vehicle_controllers_with_headway():
     data = document(headway=0.1, vehicles=12)
-    data["vehicles"] = {i: {"desired_gap": 3.0 + 0.1 * i, "kp": 0.5 + 0.2 * i} for i in (2, 5, 9)}
+    data["vehicles"] = {i: {"desired_gap": 3.6 + 0.1 * i, "kp": 0.5 + 0.2 * i} for i in (2, 5, 9)}
     data["limits"] = {"output": 3000.0, "rate": 2e5}
     saw = assert_batch_matches_vehicles(parse_config(data))
     assert saw & 1 and saw & 2 and saw & 4  # clamping, saturation and rate limit exercised
@@ -202,15 +203,14 @@ def test_tracker_margin_uses_the_headway_spacing():
 
 def steady_run(headway, leader_csv):
     data = document(headway=headway, vehicles=3)
-    data["guards"] = {"max_speed": 15.0}  # m_upper <= 7.8 - 2.5 - 0.2 * 15 = 2.3
-    data["platoon"]["desired_gap"] = 2.5
-    data["funnel"] = {"rho_inf": 2.0, "decay": 0.3, "m_upper": 2.3}  # the same M for both runs
-    data["gains"] = {"kp": 10.0, "kv": 100000.0}
+    data["guards"] = {"max_speed": 12.0}  # M <= 7.8 - 4 - 0.2 * 12 = 1.4 on both sides
+    data["funnel"] = {"rho_inf": 1.2, "decay": 0.3, "m_lower": 1.4, "m_upper": 1.4}  # both runs
+    data["gains"] = {"kp": 9.0, "kv": 50000.0}
     data["velocity_funnel"] = {"c": 3.5}
     data["simulation"] = {
         "duration": 60.0,
         "leader": {"profile": "csv", "path": str(leader_csv)},
-        "initial": {"gaps": 4.0, "speeds": 0.0},  # 1.5 m above d_0: a transient to damp
+        "initial": {"gaps": 4.5, "speeds": 0.0},  # 0.5 m above d_0: a transient to damp
         "vehicle": {"mass": [1000, 1000], "disturbance_amplitude": [0, 0]},
     }
     result = simulate(parse_config(data), backend="batch", t_s=30.0)
@@ -228,8 +228,8 @@ def test_at_steady_speed_the_gap_opens_by_h_v(tmp_path):
     np.testing.assert_allclose(speeds_0, 10.0, atol=1e-3)
     np.testing.assert_allclose(speeds_h, 10.0, atol=1e-3)
     np.testing.assert_allclose(gaps_h - gaps_0, 0.2 * 10.0, atol=1e-3)
-    # and the reason for it: the initial 1.5 m error grows along even 3 identical vehicles at
-    # constant spacing (peak force 5 kN at the first, 259 kN at the third); with h = 0.2 s not
+    # and the reason for it: the initial 0.5 m error grows along even 3 identical vehicles at
+    # constant spacing (peak force 4.4 kN at the first, 92 kN at the third); with h = 0.2 s not
     assert peak_0[2] > 10 * peak_0[0]
     assert peak_h.max() < 1.5 * peak_h[0]
 

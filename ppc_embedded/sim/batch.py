@@ -178,7 +178,7 @@ class BatchController:
         return lost * V2V_LOST
 
     def spacing_errors(self, gaps: np.ndarray, speeds: np.ndarray) -> np.ndarray:
-        """``e_p`` of the front gaps: ``gap - d_0``, or ``gap - (d_0 + h max(v, 0))``."""
+        """``e_p`` of the front gaps: ``gap - d_0``, or ``gap - (d_0 + h v)``."""
         if self.headway:
             return spacing_error(gaps, self.desired, self.headway, speeds)
         return gaps - self.desired
