@@ -145,7 +145,7 @@ def local_cluster(workers: int | None = None):
             processes=True,
             host="127.0.0.1",
             dashboard_address="127.0.0.1:0",  # None would still bind :8787; HTTP stays local
-            silence_logs=logging.ERROR,
+            silence_logs=logging.CRITICAL,  # a heartbeat racing the close logged a traceback
         )
 
 
