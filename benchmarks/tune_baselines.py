@@ -10,9 +10,11 @@ and drag) and the same V2V channel. Today's defaults (``--baseline-gains plexe``
 edge (``BEYOND``) where a first run's winner sat on it.
 
 Objective, in this order:
-1. no collision (every gap > Delta_col) on every run; the constant-spacing laws (CACC, linear)
-   also keep every gap < Delta_con (the time-headway laws ACC and Ploeg exceed it by design:
-   Delta_i + h v_i is 4 + 0.5 x 25 = 16.5 m at 25 m/s for h = 0.5 s);
+1. on every run: no collision (every gap > Delta_col), abs(u) at the limit on at most 1 % of
+   the ticks (mean over followers; a law chattering at the actuator limit is not a usable
+   tuning), and for the constant-spacing laws (CACC, linear) every gap < Delta_con (the
+   time-headway laws ACC and Ploeg exceed it by design: Delta_i + h v_i is 4 + 0.5 x 25 =
+   16.5 m at 25 m/s for h = 0.5 s);
 2. the smallest worst steady spacing error: max over runs and followers of ||e_i||_inf after t_s,
    e_i against the law's own spacing policy (the quantity a PPC funnel bounds);
 3. ties: the smaller mean E_ss (eq. metric2) at N = 25.
@@ -56,6 +58,7 @@ BEYOND: dict[str, tuple[dict[str, float], ...]] = {
     "linear-bd": ({"kp": 1024.0, "kv": 32.0}, {"kp": 512.0, "kv": 16.0}),
 }
 HEADWAY_LAWS = ("acc", "ploeg")
+MAX_SATURATED = 0.01  # share of ticks at the input limit
 
 
 def grid(law: str) -> list[dict[str, float]]:
@@ -87,9 +90,10 @@ def score(law: str, rows: list[dict], connectivity_gap: float) -> dict:
     """The objective's terms over the runs of one grid point."""
     collisions = sum(r["collision"] for r in rows)
     too_far = 0 if law in HEADWAY_LAWS else sum(r["max_gap"] >= connectivity_gap for r in rows)
+    chattering = sum(r["saturated_fraction"] > MAX_SATURATED for r in rows)
     big = [r for r in rows if r["N"] == max(r["N"] for r in rows)]
     return {
-        "bad": collisions + too_far,
+        "bad": collisions + too_far + chattering,
         "collisions": collisions,
         "worst_error": max(r["max_steady_error"] for r in rows),
         "e_ss_small": float(np.mean([r["E_ss"] for r in rows if r["N"] == rows[0]["N"]])),
@@ -119,7 +123,7 @@ def tune(law: str, args, connectivity_gap: float) -> dict[str, float]:
     small, big = args.vehicles[0], args.vehicles[-1]
     print(
         f"\n{law}: {len(points)} gain sets x {len(runs)} runs (N = {args.vehicles}, seeds "
-        f"{args.seeds}); 'bad' = runs with a collision"
+        f"{args.seeds}); 'bad' = runs with a collision, u at the limit on > 1 % of ticks"
         + ("" if law in HEADWAY_LAWS else " or a gap >= Delta_con")
     )
     print(
@@ -139,7 +143,7 @@ def tune(law: str, args, connectivity_gap: float) -> dict[str, float]:
             flush=True,
         )
     if scores[ranked[0]]["bad"]:
-        print(f"{law}: no gain set kept every run collision-free (and within Delta_con)")
+        print(f"{law}: no gain set passed every run (see 'bad')")
     return points[ranked[0]]
 
 
