@@ -4,6 +4,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ppc_embedded import load_config
 from ppc_embedded.cli import build_parser, main
@@ -291,3 +293,24 @@ def test_tuned_cacc_holds_where_plexes_default_collides():
     tuned = tuple(gain_set("tuned")["cacc"].items())
     row = run_case(Case(PF_100HZ, "cacc", "pf", 10, 100.0, 60.0, 10.0, 1, law_gains=tuned))
     assert not row["collision"] and row["min_gap"] > 3.5 and row["max_gap"] < 4.5
+
+
+@given(
+    law=st.sampled_from(sorted(PLEXE_GAINS)),
+    data=st.data(),
+    value=st.floats(allow_nan=True, allow_infinity=True) | st.integers(-10, 10),
+)
+@settings(max_examples=200, deadline=None)
+def test_any_gain_is_taken_or_refused_by_name(law, data, value):
+    key = data.draw(st.sampled_from(sorted(PLEXE_GAINS[law])))
+    above = value >= 1.0 if (law, key) == ("cacc", "xi") else value > 0.0
+    below = value <= 1.0 if (law, key) == ("cacc", "c1") else True
+    if math.isfinite(value) and above and below:
+        gains = parse_gain_set({law: {key: value}}, "g.yaml")
+        assert gains[law][key] == float(value)
+        assert {k: v for k, v in gains.items() if k != law} == {
+            k: v for k, v in PLEXE_GAINS.items() if k != law
+        }
+    else:
+        with pytest.raises(ConfigError, match=rf"^g\.yaml: {law}\.{key}: "):
+            parse_gain_set({law: {key: value}}, "g.yaml")
