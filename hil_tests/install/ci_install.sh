@@ -35,6 +35,8 @@ mkdir -p "$WORK/src" "$WORK/dist" "$WORK/run"
 WHEEL="$(ls "$WORK"/dist/ppc_embedded-*.whl)"
 "$PYTHON" -m zipfile -l "$WHEEL" >"$WORK/wheel.txt"
 grep -q "ppc_embedded/shipped/platoon.dbc" "$WORK/wheel.txt"
+grep -q "ppc_embedded/shipped/baselines/tuned_100hz.yaml" "$WORK/wheel.txt"  # compare --baseline-gains tuned
+grep -q "ppc_embedded/shipped/campaigns/pf_100hz_evidence.yaml" "$WORK/wheel.txt"
 
 for extras in can mavlink can,mavlink,sim; do
     step "venv [$extras]"
