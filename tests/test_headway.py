@@ -245,3 +245,11 @@ def test_headway_step_allocates_nothing():
     finally:
         tracemalloc.stop()
     assert ppc_bytes(after) - ppc_bytes(before) <= 0
+
+
+def test_simulation_result_errors_follow_the_headway():
+    data = document(headway=0.1, vehicles=2)
+    data["simulation"] = {"duration": 2.0, "leader": {"profile": "constant", "speed": 5.0}}
+    result = simulate(parse_config(data), backend="batch", t_s=1.0)
+    expected = result.gaps - (4.0 + 0.1 * result.speeds[:, 1:])
+    np.testing.assert_allclose(result.e_p, expected, atol=1e-12)

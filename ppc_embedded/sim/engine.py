@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ppc_embedded.config import PlatoonConfig
-from ppc_embedded.law import performance
+from ppc_embedded.law import performance, spacing_error
 from ppc_embedded.sim.batch import BatchController
 from ppc_embedded.sim.metrics import Metrics, Tracker
 from ppc_embedded.sim.models import Plant, RangeSensor, build_plant
@@ -66,7 +66,11 @@ class SimulationResult:
 
     @property
     def e_p(self) -> np.ndarray:
-        return self.gaps - np.array([x.desired_gap for x in self.config.funnels])
+        """Spacing errors (T, N): ``gap - d_0``, or ``gap - (d_0 + h v_i)`` with a headway."""
+        desired = np.array([x.desired_gap for x in self.config.funnels])
+        if self.config.headway:
+            return spacing_error(self.gaps, desired, self.config.headway, self.speeds[:, 1:])
+        return self.gaps - desired
 
 
 class _VehicleBackend:
