@@ -36,7 +36,8 @@ from ppc_embedded.sim.v2v import V2VSpec
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 T_S = 10.0
 TOP_SPEED = 30.0  # guards.max_speed [m/s]: the headway's bounds hold up to it (leader: 25 m/s)
-# the shipped files' values at the time of the study, pinned
+# the shipped files' values when the study ran, pinned (large_pf_100hz.yaml later moved to
+# rho_inf 0.1, kp 0.025)
 PAPER_PF_100HZ = {"funnel": {"rho_inf": 0.84922148701323}, "gains": {"kv": 52648.93405349007}}
 LARGE_PF_100HZ = {"funnel": {"rho_inf": 0.05}, "gains": {"kp": 0.0125, "kv": 250000.0}}
 
