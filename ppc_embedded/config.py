@@ -28,7 +28,7 @@ from ppc_embedded.controller import (
 )
 from ppc_embedded.law import funnel_bounds
 
-__all__ = ["ConfigError", "Guards", "PlatoonConfig", "load_config", "parse_config"]
+__all__ = ["ConfigError", "Guards", "PlatoonConfig", "load_config", "parse_config", "read_yaml"]
 
 
 class ConfigError(ValueError):
@@ -206,18 +206,22 @@ class PlatoonConfig:
             raise IndexError(f"vehicle index must be in 1..{self.vehicles}, got {i}")
 
 
-def load_config(path: str | Path) -> PlatoonConfig:
-    """Read and validate a YAML platoon configuration."""
+def read_yaml(path: str | Path) -> Any:
+    """The YAML document at ``path``; unreadable or invalid YAML is one ConfigError naming it."""
     source = str(path)
     try:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"{source}: cannot read: {exc.strerror or exc}") from exc
     try:
-        data = yaml.safe_load(text)
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{source}: not valid YAML: {exc}") from exc
-    return parse_config(data, source)
+        raise ConfigError(f"{source}: not valid YAML: {' '.join(str(exc).split())}") from exc
+
+
+def load_config(path: str | Path) -> PlatoonConfig:
+    """Read and validate a YAML platoon configuration."""
+    return parse_config(read_yaml(path), str(path))
 
 
 def parse_config(data: Any, source: str = "<config>") -> PlatoonConfig:

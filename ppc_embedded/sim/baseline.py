@@ -44,9 +44,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from ppc_embedded.config import ConfigError, PlatoonConfig
+from ppc_embedded.config import ConfigError, PlatoonConfig, read_yaml
 from ppc_embedded.controller import Status
 from ppc_embedded.resources import shipped_path
 from ppc_embedded.sim.models import DynamicVehicles, Plant
@@ -314,12 +313,4 @@ def gain_set(choice: str) -> dict[str, dict[str, float]]:
     if choice in GAIN_SETS and GAIN_SETS[choice] is None:
         return parse_gain_set({}, choice)
     path = shipped_path(GAIN_SETS[choice]) if choice in GAIN_SETS else Path(choice)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {' '.join(str(exc).split())}") from exc
-    return parse_gain_set(data, str(path))
+    return parse_gain_set(read_yaml(path), str(path))
