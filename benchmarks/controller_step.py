@@ -1,4 +1,4 @@
-"""Median ns per VehicleController.step (PF/BD x dynamic/kinematic), every guard on.
+"""ns per VehicleController.step (PF/BD x dynamic/kinematic), every guard on: median and min.
 
 Also PF with the cooperative (V2V) feed-forward of ``config/large_pf_100hz.yaml``: ``step``
 with fresh V2V information, ``step`` in the degraded mode (V2V lost), and one ``cooperate``
@@ -6,7 +6,8 @@ call (a V2V message stored).
 
 Reports, measured in the same run: an empty method call and a bare law (the same law
 functions with no guards, no introspection) for reference, and allocations per tick
-(tracemalloc net bytes over 100k ticks). Timing is noisy on shared machines: read the ratios.
+(tracemalloc net bytes over 100k ticks). Timing is noisy on shared machines: read the ratios,
+and the minimum over the repeats (timeit's advice: the spread above it is other processes).
 
     python benchmarks/controller_step.py [--repeat 15] [--number 20000]
 """
@@ -49,12 +50,14 @@ class BareLaw:
         return -100.0 * funnel_term((speed - v_d) / rho_v, rho_v, 1.0, 1.0)
 
 
-def median_ns(step, repeat: int, number: int) -> float:
+def step_ns(step, repeat: int, number: int) -> tuple[float, float]:
+    """(median, min) ns per call over ``repeat`` timings of ``number`` calls, call cost removed."""
     args = (1.0, 4.1, 4.05, 0.05)
     step(0.0, 4.1, 4.05, 0.05)
     times = timeit.repeat(lambda: step(*args), number=number, repeat=repeat)
     call_overhead = min(timeit.repeat(lambda: None, number=number, repeat=repeat))
-    return statistics.median((t - call_overhead) / number * 1e9 for t in times)
+    per_call = [(t - call_overhead) / number * 1e9 for t in times]
+    return statistics.median(per_call), min(per_call)
 
 
 def net_bytes_per_tick(controller, ticks: int = 100_000) -> float:
@@ -75,19 +78,22 @@ def main() -> None:
     parser.add_argument("--number", type=int, default=20000)
     args = parser.parse_args()
     base = load_config(CONFIG)
-    empty = median_ns(Empty().step, args.repeat, args.number)
-    bare = median_ns(BareLaw().step, args.repeat, args.number)
+    empty, _ = step_ns(Empty().step, args.repeat, args.number)
+    bare, _ = step_ns(BareLaw().step, args.repeat, args.number)
     print(f"empty method call: {empty:7.0f} ns")
     print(f"bare PF law      : {bare:7.0f} ns  ({bare / empty:.1f}x empty)")
-    print(f"{'step()':17s}  {'median ns':>9s}  {'/empty':>6s}  {'/bare':>6s}  bytes/tick")
+    print(
+        f"{'step()':23s}  {'median ns':>9s}  {'min ns':>6s}  {'/empty':>6s}  {'/bare':>6s}  "
+        "bytes/tick"
+    )
     for architecture in ("pf", "bd"):
         for mode in ("dynamic", "kinematic"):
             config = base.replace(architecture=architecture, mode=mode)
             controller = config.controller(1)  # BD follower 1 has a rear term
-            ns = median_ns(controller.step, args.repeat, args.number)
+            ns, fastest = step_ns(controller.step, args.repeat, args.number)
             leak = net_bytes_per_tick(config.controller(1))
             print(
-                f"{architecture.upper()} {mode:13s}  {ns:9.0f}  {ns / empty:6.1f}  "
+                f"{architecture.upper()} {mode:19s}  {ns:9.0f}  {fastest:6.0f}  {ns / empty:6.1f}  "
                 f"{ns / bare:6.2f}  {leak:10.3f}"
             )
     large = load_config(LARGE)
@@ -97,8 +103,11 @@ def main() -> None:
         fresh.cooperate(1.0, 10.0, 0.5, 10.0, 0.5)  # the timed ticks are at t = 1: age 0
         lost = config.controller(1)  # never received: the degraded mode
         for name, controller in (("V2V fresh", fresh), ("V2V lost", lost)):
-            ns = median_ns(controller.step, args.repeat, args.number)
-            print(f"PF {mode:9s} {name:9s}  {ns:7.0f}  {ns / empty:6.1f}  {ns / bare:6.2f}")
+            ns, fastest = step_ns(controller.step, args.repeat, args.number)
+            print(
+                f"PF {mode:9s} {name:9s}  {ns:9.0f}  {fastest:6.0f}  {ns / empty:6.1f}  "
+                f"{ns / bare:6.2f}"
+            )
     message = large.controller(1).cooperate
     times = timeit.repeat(
         lambda: message(1.0, 10.0, 0.5, 10.0, 0.5), number=args.number, repeat=args.repeat

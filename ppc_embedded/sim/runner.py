@@ -133,12 +133,19 @@ def local_cluster(workers: int | None = None):
 
     The workers' statistical profiler is off: it samples the running task's stack every 10 ms,
     which cost up to 15 % of the CPU time of an N = 150 simulation (benchmarks/
-    campaign_throughput.py) and only feeds the dashboard's profile page.
+    campaign_throughput.py) and only feeds the dashboard's profile page. The event loop's
+    housekeeping ticks (20 ms: a blocked-loop warning; 100 ms: the memory monitor) run at 1 s:
+    each wake-up takes the GIL from the simulation's thread.
     """
     distributed = _distributed()
     import dask
 
-    with dask.config.set({"distributed.worker.profile.enabled": False}):  # read by the nannies
+    quiet_workers = {
+        "distributed.worker.profile.enabled": False,
+        "distributed.admin.tick.interval": "1s",
+        "distributed.worker.memory.monitor-interval": "1s",
+    }
+    with dask.config.set(quiet_workers):  # read by the nannies when they start the workers
         return distributed.LocalCluster(
             n_workers=max(1, workers or os.cpu_count() or 1),
             threads_per_worker=1,
