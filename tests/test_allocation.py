@@ -26,10 +26,18 @@ def ppc_bytes(snapshot) -> int:
     )
 
 
-@pytest.mark.parametrize("architecture", ["pf", "bd"])
-@pytest.mark.parametrize("mode", ["dynamic", "kinematic"])
-def test_no_net_allocation_over_100k_ticks(paper_bd, architecture, mode):
-    config = paper_bd.replace(architecture=architecture, mode=mode)
+@pytest.mark.parametrize(
+    ("architecture", "mode", "headway"),
+    [
+        ("pf", "dynamic", 0.0),
+        ("pf", "kinematic", 0.0),
+        ("bd", "dynamic", 0.0),
+        ("bd", "kinematic", 0.0),
+        ("pf", "dynamic", 0.03),  # constant time-headway spacing (platoon.headway)
+    ],
+)
+def test_no_net_allocation_over_100k_ticks(paper_bd, architecture, mode, headway):
+    config = paper_bd.replace(architecture=architecture, mode=mode, headway=headway)
     controller = config.controller(1)
     run(controller, 1000)  # warm up
     tracemalloc.start()

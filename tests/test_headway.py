@@ -1,7 +1,6 @@
 """Constant time-headway spacing inside the funnels (``platoon.headway``, docs/headway.md)."""
 
 import math
-import tracemalloc
 
 import numpy as np
 import pytest
@@ -12,7 +11,6 @@ from ppc_embedded.law import funnel_bounds, funnel_term, performance, spacing_er
 from ppc_embedded.sim.batch import BatchController
 from ppc_embedded.sim.engine import simulate
 from ppc_embedded.sim.metrics import Tracker
-from tests.test_allocation import ppc_bytes, run
 
 
 def document(headway=0.1, vehicles=3, cooperative=None, **platoon):
@@ -232,19 +230,6 @@ def test_at_steady_speed_the_gap_opens_by_h_v(tmp_path):
     # constant spacing (peak force 4.4 kN at the first, 92 kN at the third); with h = 0.2 s not
     assert peak_0[2] > 10 * peak_0[0]
     assert peak_h.max() < 1.5 * peak_h[0]
-
-
-def test_headway_step_allocates_nothing():
-    controller = parse_config(document(headway=0.1)).controller(1)
-    run(controller, 1000)  # warm up
-    tracemalloc.start()
-    try:
-        before = tracemalloc.take_snapshot()
-        run(controller, 20_000, t0=1.0)
-        after = tracemalloc.take_snapshot()
-    finally:
-        tracemalloc.stop()
-    assert ppc_bytes(after) - ppc_bytes(before) <= 0
 
 
 def test_simulation_result_errors_follow_the_headway():
