@@ -30,6 +30,17 @@ def test_loop_estimate_paper_pf(paper_pf):
     assert notes == []
 
 
+def test_a_time_headway_is_reported_as_a_stiffer_velocity_loop():
+    config = load_config(CONFIG / "headway_pf_100hz.yaml")
+    loops, notes = estimate_loops(config)
+    position, velocity = loops
+    factor = 1.0 + config.funnels[0].headway * position.gain
+    (note,) = [n for n in notes if n.startswith("time headway")]
+    assert f"{factor:.3g}x" in note and f"{factor * velocity.gain / 100.0:.3g}" in note
+    _, plain = estimate_loops(config.replace(headway=0.0))
+    assert not [n for n in plain if n.startswith("time headway")]
+
+
 def test_required_force_is_the_worst_case_of_the_model(paper_pf):
     spec = simulation_spec(paper_pf)
     # 1500 kg at 0.75 m/s^2, drag at 25 m/s (50*25 + 25*625), and the 1.5 kN disturbance

@@ -528,9 +528,9 @@ class _FaultyInputs:
     """The per-vehicle controllers with the run's sensor faults applied to their inputs."""
 
     def __init__(self, config: PlatoonConfig, faults: tuple[Fault, ...]) -> None:
-        from ppc_embedded.sim.engine import _VehicleBackend
+        from ppc_embedded.sim.engine import VehicleBackend
 
-        self.inner = _VehicleBackend(config)
+        self.inner = VehicleBackend(config)
         self.faults = faults
 
     def __getattr__(self, name: str):  # flags, and cooperate (V2V) where the engine has it

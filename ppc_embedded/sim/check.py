@@ -9,7 +9,9 @@ Two pieces of evidence, and a verdict with its reasons:
    ``g = S^-T v / kp``), the velocity stage must produce the force for the top speed, the top
    acceleration and the largest disturbance of the heaviest vehicle (from the ``simulation``
    section's ranges). The local gain there is ``g = kp d(funnel_term)/de`` (times 4 for BD, the
-   largest eigenvalue of ``S S^T``) and ``kv d(funnel_term)/de / m_min``; a sampled first-order
+   largest eigenvalue of ``S S^T``) and ``kv d(funnel_term)/de / m_min`` (with a time headway
+   h, ``v_d`` falls as ``v`` rises: about ``1 + h g`` times more, reported as a warning, since
+   the linear estimate there was pessimistic against the simulation); a sampled first-order
    loop ``e_{k+1} = (1 - g T) e_k`` is stable for ``g T < 2`` (it overshoots beyond 1): the
    check recommends ``g T <= 1.5``, a quarter short of instability (``rate >= g / 1.5``, the
    rate it reports), warns between 1.5 and 2 (an oscillating sampled loop: the simulation
@@ -300,6 +302,15 @@ def estimate_loops(
             f"(force {v_force:.4g} N for the heaviest vehicle)",
         )
     )
+    headway = max(f.headway for f in config.funnels)
+    if headway:  # e_p = gap - d_0 - h v: v_d falls as v rises, so d e_v / d v = 1 + h g_p
+        factor = 1.0 + headway * position_gain
+        problems.append(
+            f"time headway {headway:g} s: the velocity loop's local gain is about {factor:.3g}x "
+            f"the estimate above (1 + h x the position loop gain), g T = "
+            f"{factor * gain / config.rate_hz:.3g} at {config.rate_hz:g} Hz; the linear estimate "
+            "at this operating point is not the verdict, the simulation decides"
+        )
     return loops, problems
 
 

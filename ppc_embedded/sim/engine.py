@@ -31,7 +31,7 @@ from ppc_embedded.sim.models import Plant, RangeSensor, build_plant
 from ppc_embedded.sim.scenario import SimulationSpec, simulation_spec
 from ppc_embedded.sim.v2v import Channel, V2VSpec, v2v_spec
 
-__all__ = ["Metrics", "SimulationResult", "simulate"]
+__all__ = ["Metrics", "SimulationResult", "VehicleBackend", "simulate"]
 
 
 @dataclass
@@ -73,7 +73,7 @@ class SimulationResult:
         return self.gaps - desired
 
 
-class _VehicleBackend:
+class VehicleBackend:
     """N VehicleController objects: every guard exactly as on a vehicle (slower)."""
 
     def __init__(self, config: PlatoonConfig) -> None:
@@ -155,7 +155,7 @@ def simulate(
         backend = "vehicles" if can_drop else "batch"
     if backend not in ("batch", "vehicles"):
         raise ValueError(f"backend must be auto, batch or vehicles, got {backend!r}")
-    ppc = BatchController(config) if backend == "batch" else _VehicleBackend(config)
+    ppc = BatchController(config) if backend == "batch" else VehicleBackend(config)
     return _simulate_sampled(
         config, spec, plant, sensor, ppc, backend, record_hz, t_s, progress, v2v
     )
