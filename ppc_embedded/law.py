@@ -55,7 +55,10 @@ def spacing_error(gap: Any, desired_gap: Any, headway: Any, speed: Any) -> Any:
     Control*, ch. 7, and Ploeg et al. 2011. Not clamped at ``v < 0``: a vehicle rocking about
     standstill keeps the damping ``h`` gives (measured: with ``max(v, 0)`` the tail of an N = 150
     string oscillated at up to -2.5 m/s before the start wave reached it and lost a funnel).
+    ``headway`` is one value; 0 gives exactly ``gap - d_0`` (``speed`` is then not used).
     """
+    if not headway:
+        return gap - desired_gap
     return gap - desired_gap - headway * speed
 
 

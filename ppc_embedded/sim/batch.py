@@ -177,12 +177,6 @@ class BatchController:
         self.v_ff, self.a_ff = v_ff, a_ff
         return lost * V2V_LOST
 
-    def spacing_errors(self, gaps: np.ndarray, speeds: np.ndarray) -> np.ndarray:
-        """``e_p`` of the front gaps: ``gap - d_0``, or ``gap - (d_0 + h v)``."""
-        if self.headway:
-            return spacing_error(gaps, self.desired, self.headway, speeds)
-        return gaps - self.desired
-
     def position_terms(self, t, e_p: np.ndarray, wide=None):
         """Per-vehicle ``rho^-1 r eps`` of the spacing errors ``e_p``, with clamping; returns
         (term, e_p, rho, hit).
@@ -209,7 +203,7 @@ class BatchController:
         """
         co = self.cooperation
         tau, kp, wide, cooperative = t, self.kp, None, 0
-        e_p = self.spacing_errors(front_gaps, speeds)
+        e_p = spacing_error(front_gaps, self.desired, self.headway, speeds)
         if co is not None:
             cooperative = self.feedforward(t, front_gaps, speeds)
             switched = None

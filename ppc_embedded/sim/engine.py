@@ -68,9 +68,7 @@ class SimulationResult:
     def e_p(self) -> np.ndarray:
         """Spacing errors (T, N): ``gap - d_0``, or ``gap - (d_0 + h v_i)`` with a headway."""
         desired = np.array([x.desired_gap for x in self.config.funnels])
-        if self.config.headway:
-            return spacing_error(self.gaps, desired, self.config.headway, self.speeds[:, 1:])
-        return self.gaps - desired
+        return spacing_error(self.gaps, desired, self.config.headway, self.speeds[:, 1:])
 
 
 class VehicleBackend:

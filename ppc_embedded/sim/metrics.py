@@ -123,10 +123,7 @@ class Tracker:
         gaps = p[:, :-1] - p[:, 1:]
         since = t[:, None] - self.engaged_at
         rho = performance(np.maximum(since, 0.0), 1.0, self.floor, self.decay, xp=np)
-        if self.funnel_headway:
-            e_p = spacing_error(gaps, self.desired, self.funnel_headway, v[:, 1:])
-        else:
-            e_p = gaps - self.desired
+        e_p = spacing_error(gaps, self.desired, self.funnel_headway, v[:, 1:])
         margin = funnel_margin(e_p / rho, self.m_lower, self.m_upper, xp=np)
         before = since < 0.0
         if before.any():
@@ -148,12 +145,12 @@ class Tracker:
         self.saturated_ticks += ((flags & SATURATED) != 0).sum(axis=0)
         self.ticks += len(t)
         transient = t < self.t_s
+        # the string errors: against the funnels' spacing unless another policy was asked for
+        same = self.headway == self.funnel_headway
+        e = e_p if same else spacing_error(gaps, self.desired, self.headway, v[:, 1:])
         if self.headway:
-            desired = self.desired + self.headway * v[:, 1:]
-            e = gaps - desired
-            offsets = np.cumsum(desired, axis=1)
+            offsets = np.cumsum(self.desired + self.headway * v[:, 1:], axis=1)
         else:
-            e = gaps - self.desired
             offsets = self.offsets
         settled = e[~transient]
         if len(settled):

@@ -177,9 +177,7 @@ class DynamicVehicles:
 
     def acceleration(self, t: float, v: np.ndarray, command: np.ndarray) -> np.ndarray:
         """v' for a force command [N], eq. (nonlinear_dynamics)."""
-        return (command + self.disturbance(t) - (self._c1 + self._c2 * np.abs(v)) * v) * (
-            self._inverse_mass
-        )
+        return (self.drag(v) + command + self.disturbance(t)) * self._inverse_mass
 
 
 class KinematicRobots:
