@@ -302,7 +302,7 @@ def estimate_loops(
             f"(force {v_force:.4g} N for the heaviest vehicle)",
         )
     )
-    headway = max(f.headway for f in config.funnels)
+    headway = config.headway
     if headway:  # e_p = gap - d_0 - h v: v_d falls as v rises, so d e_v / d v = 1 + h g_p
         factor = 1.0 + headway * position_gain
         problems.append(
