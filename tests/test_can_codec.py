@@ -22,6 +22,8 @@ from bridges.can.codec import (
     PlantSync,
     RearRange,
     Speed,
+    V2VDistance,
+    V2VDistanceRx,
     V2VLeader,
     V2VLeaderRx,
     V2VState,
@@ -55,6 +57,10 @@ v2v_frames = st.one_of(
         st.builds(cls, nodes, v2v_speeds, accels, stamps, st.integers(0, 255))
         for cls in (V2VLeader, V2VLeaderRx)
     ),
+    *(
+        st.builds(cls, nodes, st.floats(-32.768, 32.767, allow_nan=False), stamps)
+        for cls in (V2VDistance, V2VDistanceRx)
+    ),
 )
 frames = st.one_of(
     v2v_frames,
@@ -84,7 +90,7 @@ frames = st.one_of(
 
 
 RESOLUTION = {
-    ControllerStatus: 0.00051,
+    **dict.fromkeys((ControllerStatus, V2VDistance, V2VDistanceRx), 0.00051),
     **dict.fromkeys((V2VState, V2VStateRx, V2VLeader, V2VLeaderRx), 0.0051),
 }
 
@@ -147,7 +153,12 @@ def test_garbage_never_raises(data, arbitration_id, extended):
 
 
 @pytest.mark.parametrize(
-    "make", [lambda n: FrontRange(1, 1.0 + n), lambda n: V2VLeaderRx(150, 20.0, 0.5, n, 3)]
+    "make",
+    [
+        lambda n: FrontRange(1, 1.0 + n),
+        lambda n: V2VLeaderRx(150, 20.0, 0.5, n, 3),
+        lambda n: V2VDistanceRx(150, 0.001 * n, n),
+    ],
 )
 def test_repeated_and_backwards_counters(make):
     tx, rx = fresh()
@@ -185,30 +196,50 @@ def test_node_id_in_the_identifier():
     assert CODEC.arbitration_id(Command, 150) == 0x196
     assert CODEC.arbitration_id(V2VLeaderRx, 255) == 0x6FF
     assert CODEC.arbitration_id(PlantSync, 0) == 0x700
+    assert CODEC.arbitration_id(V2VDistanceRx, 1) == 0x001
+    assert CODEC.arbitration_id(V2VDistance, 255) == 0xBFF
     for bad in (0, 256):
         with pytest.raises(ValueError):
             CODEC.arbitration_id(Speed, bad)
     rx = Codec()
     unaddressed = can.Message(arbitration_id=0x200, data=bytes(8), is_extended_id=True)
     assert rx.decode(unaddressed) is None and rx.errors["unknown"] == 1
+    node_zero = can.Message(arbitration_id=0x000, data=bytes(8), is_extended_id=True)
+    assert rx.decode(node_zero) is None and rx.errors["unknown"] == 2  # V2VDistanceRx's base
     tx = Codec()
     standard = tx.encode(FrontRange(5, 1.0))
     standard.is_extended_id = False  # same number, the other identifier format: not ours
-    assert rx.decode(standard) is None and rx.errors["unknown"] == 2
+    assert rx.decode(standard) is None and rx.errors["unknown"] == 3
 
 
 def test_priorities_keep_the_lock_step_order():
     """A lower identifier wins arbitration: the sensor and V2V frames of a tick go out before
-    its PlantSync on a priority-ordered controller, and commands before everything."""
+    its PlantSync on a priority-ordered controller, and commands before everything but the
+    distance error the radio delivers (base 0: no base below PlantSync was free); the nodes'
+    own V2V frames follow the sync."""
     ids = {cls: CODEC.arbitration_id(cls, 0 if cls is PlantSync else 255) for cls in FRAME_ORDER}
     assert list(ids.values()) == sorted(ids.values())
+    assert CODEC.arbitration_id(V2VDistanceRx, 255) < CODEC.arbitration_id(Command, 1)
 
 
-FRAME_ORDER = (Command, FrontRange, RearRange, Speed, V2VStateRx, V2VLeaderRx, PlantSync)
+FRAME_ORDER = (
+    V2VDistanceRx,
+    Command,
+    FrontRange,
+    RearRange,
+    Speed,
+    V2VStateRx,
+    V2VLeaderRx,
+    PlantSync,
+    V2VState,
+    V2VLeader,
+    V2VDistance,
+)
 
 
 @pytest.mark.parametrize(
-    "wanted", [FrontRange(7, 1.0), V2VStateRx(7, 1.0, 0.0, 5), PlantSync(1, True)]
+    "wanted",
+    [FrontRange(7, 1.0), V2VStateRx(7, 1.0, 0.0, 5), V2VDistanceRx(7, 0.5, 5), PlantSync(1, True)],
 )
 def test_acceptance_filter_matches_only_its_frame(wanted):
     """The filter dict follows python-can's semantics (what SocketCAN installs in the kernel)."""
@@ -216,7 +247,8 @@ def test_acceptance_filter_matches_only_its_frame(wanted):
     try:
         bus.set_filters([CODEC.acceptance_filter(type(wanted), wanted.node)])
         tx = Codec()
-        for frame in (FrontRange(8, 1.0), V2VState(7, 1.0, 0.0, 5), Speed(7, 1.0), wanted):
+        others = (FrontRange(8, 1.0), V2VState(7, 1.0, 0.0, 5), V2VDistance(7, 0.5, 5))
+        for frame in (*others, Speed(7, 1.0), V2VDistanceRx(8, 0.5, 5), wanted):
             bus.send(tx.encode(frame))
         got = list(iter(lambda: bus.recv(0.05), None))  # recv(0) stops at a filtered frame
         assert [m.arbitration_id for m in got] == [tx.arbitration_id(type(wanted), wanted.node)]
@@ -251,15 +283,45 @@ def test_v2v_values_at_the_edges_of_the_dbc():
         tx.encode(V2VLeader(1, math.inf, 0.0, 0, 0))
 
 
-def test_v2v_receive_layout_must_equal_the_send_layout(tmp_path):
-    """The radio forwards V2VState as V2VStateRx unchanged: a DBC where they differ is refused."""
+@pytest.mark.parametrize(
+    "rx, sent, signal, changed",
+    [
+        ("V2VStateRx", "V2VState", "(0.01,0) [-327.68|327.67]", "(0.02,0) [-655.36|655.34]"),
+        ("V2VDistanceRx", "V2VDistance", "(0.001,0) [-32.768|32.767]", "(0.01,0) [-327.68|327.67]"),
+    ],
+)
+def test_v2v_receive_layout_must_equal_the_send_layout(tmp_path, rx, sent, signal, changed):
+    """The radio forwards V2VState as V2VStateRx (V2VDistance as V2VDistanceRx) unchanged: a
+    DBC where they differ is refused."""
     text = (ROOT / "config" / "platoon.dbc").read_text(encoding="utf-8")
-    head, rx_part = text.split("V2VStateRx: 8 Radio", 1)
-    rx_part = rx_part.replace("(0.01,0) [-327.68|327.67]", "(0.02,0) [-655.36|655.34]", 1)
+    head, rx_part = text.split(f"{rx}: 8 Radio", 1)
+    assert signal in rx_part.split("BO_", 1)[0]
+    rx_part = rx_part.replace(signal, changed, 1)
     bad = tmp_path / "bad.dbc"
-    bad.write_text(head + "V2VStateRx: 8 Radio" + rx_part, encoding="utf-8")
-    with pytest.raises(ValueError, match="signals must be those of V2VState"):
+    bad.write_text(head + f"{rx}: 8 Radio" + rx_part, encoding="utf-8")
+    with pytest.raises(ValueError, match=f"signals must be those of {sent}$"):
         Codec(bad)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.sampled_from((V2VDistance, V2VDistanceRx)),
+    nodes,
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(0, 2**20),
+)
+def test_v2v_distance_error_any_float(cls, node, value, stamp):
+    """1 mm resolution over -32.768..32.767 m; beyond, it saturates (the receiving controller
+    clamps to cooperative.max_distance_error anyway); NaN or inf is never sent (ValueError, as a
+    V2V speed); the stamp wraps at 2^16 ms."""
+    tx, rx = fresh()
+    if not math.isfinite(value):
+        with pytest.raises(ValueError, match="distance error must be finite"):
+            tx.encode(cls(node, value, stamp))
+        return
+    got = rx.decode(tx.encode(cls(node, value, stamp)))
+    assert type(got) is cls and got.node == node and got.stamp == stamp % 65536
+    assert got.distance_error == pytest.approx(min(max(value, -32.768), 32.767), abs=0.00051)
 
 
 @given(st.floats(0.0, 1e6, allow_nan=False), st.floats(-30.0, 30.0, allow_nan=False))

@@ -10,12 +10,13 @@ never sees it, and never crashes on it.
 Identifiers: 29-bit extended, ``base + node`` with the node id (follower index 1..255) in bits
 0-7 (DBC attribute ``NodeIdBits``); ``PlantSync`` has node id 0 only;
 :meth:`Codec.acceptance_filter` gives the matching (kernel) acceptance filter. V2V
-(:class:`V2VState`, :class:`V2VLeader`): a node's own state and the leader state it relays, sent
-to its V2V radio; the radio delivers the predecessor's two frames as :class:`V2VStateRx` /
-:class:`V2VLeaderRx` (same signals, the receiver's node id; the codec checks at load that the
+(:class:`V2VState`, :class:`V2VLeader`, :class:`V2VDistance`): a node's own state, the leader
+state it relays and its distance error to the leader, sent to its V2V radio; the radio delivers
+the predecessor's frames as :class:`V2VStateRx` / :class:`V2VLeaderRx` /
+:class:`V2VDistanceRx` (same signals, the receiver's node id; the codec checks at load that the
 DBC keeps the layouts equal). ``Stamp`` is the measurement time in milliseconds of the platoon
 clock modulo 2^16 (:func:`stamp_ms`, :func:`stamp_age`). ``python -m bridges.can.codec`` prints
-the layoutas a Markdown table.
+the layout as a Markdown table.
 """
 
 from __future__ import annotations
@@ -46,6 +47,8 @@ __all__ = [
     "PlantSync",
     "RearRange",
     "Speed",
+    "V2VDistance",
+    "V2VDistanceRx",
     "V2VLeader",
     "V2VLeaderRx",
     "V2VState",
@@ -309,6 +312,33 @@ class V2VLeader:
         return cls(node, s["Speed"], s["Accel"], s["Stamp"], s["Hops"])
 
 
+@dataclass(frozen=True, slots=True)
+class V2VDistance:
+    """``node``'s distance error to the leader ``E_i = (gap_i - d_0) + E_{i-1}`` [m] (positive:
+    further behind the leader than its place ``i d_0``), computed at ``stamp`` (wire ms).
+
+    In :class:`V2VDistanceRx` ``node`` is the receiver. As a V2V speed, a non-finite distance
+    error is refused at encoding (``ValueError``: nothing to send); as an acceleration, an
+    out-of-range one saturates at -32.768 or 32.767 m (the receiving controller clamps it to
+    ``cooperative.max_distance_error`` anyway).
+    """
+
+    node: int
+    distance_error: float
+    stamp: int
+
+    MESSAGE: ClassVar[str] = "V2VDistance"
+
+    def signals(self) -> dict[str, Any]:
+        if not math.isfinite(self.distance_error):
+            raise ValueError(f"V2V distance error must be finite, got {self.distance_error!r}")
+        return {"DistanceError": self.distance_error, "Stamp": self.stamp % STAMP_MODULUS}
+
+    @classmethod
+    def from_signals(cls, node: int, s: dict[str, Any]) -> V2VDistance:
+        return cls(node, s["DistanceError"], s["Stamp"])
+
+
 class V2VStateRx(V2VState):
     """The predecessor's :class:`V2VState`, delivered by node ``node``'s radio."""
 
@@ -327,6 +357,15 @@ class V2VLeaderRx(V2VLeader):
     LAYOUT_OF: ClassVar[str] = "V2VLeader"
 
 
+class V2VDistanceRx(V2VDistance):
+    """The predecessor's :class:`V2VDistance`, delivered by node ``node``'s radio."""
+
+    __slots__ = ()
+
+    MESSAGE = "V2VDistanceRx"
+    LAYOUT_OF: ClassVar[str] = "V2VDistance"
+
+
 Frame = (
     FrontRange
     | RearRange
@@ -337,6 +376,7 @@ Frame = (
     | PlantSync
     | V2VState
     | V2VLeader
+    | V2VDistance
 )
 FRAME_TYPES: tuple[type, ...] = (
     FrontRange,
@@ -350,6 +390,8 @@ FRAME_TYPES: tuple[type, ...] = (
     V2VLeader,
     V2VStateRx,
     V2VLeaderRx,
+    V2VDistance,
+    V2VDistanceRx,
 )
 
 
