@@ -37,10 +37,17 @@ multi-hop relay, ``relay``:
   least ``delay + (i - 1) * max(hop_delay, 1 / rate_hz)`` old (1.5 s at the tail of 150
   vehicles at 100 Hz).
 
+With ``cooperative.leader_distance`` > 0 the vehicle's V2V state message also carries its
+distance error to the leader: node j's ``V2VDistance`` goes to follower j+1 as
+``V2VDistanceRx`` with the ``V2VStateRx`` that node j sent in the same tick (same delay, lost
+or delivered together, as in the simulator's channel), and the leader's message to follower 1
+carries ``V2VDistanceRx`` with DistanceError 0 and the leader's stamp.
+
 Delays are rounded up to whole ticks, at least one (a frame received in tick k is delivered in
-tick k + 1 at the earliest, before that tick's sync). Every delivery is lost with probability
-``loss`` (independently; in ``radio`` mode per end-to-end delivery, as in the simulator), and
-none is made during the outage ``lost_after <= t < restored_at``.
+tick k + 1 at the earliest, before that tick's sync). Every delivery (one message: a state with
+its distance error, or a leader state) is lost with probability ``loss`` (independently; in
+``radio`` mode per end-to-end delivery, as in the simulator), and none is made during the
+outage ``lost_after <= t < restored_at``.
 """
 
 from __future__ import annotations
@@ -67,6 +74,8 @@ from bridges.can.codec import (
     PlantSync,
     RearRange,
     Speed,
+    V2VDistance,
+    V2VDistanceRx,
     V2VLeader,
     V2VLeaderRx,
     V2VState,
@@ -86,6 +95,7 @@ __all__ = ["RELAYS", "CanPlant", "Dropout", "Faults", "add_arguments", "run", "v
 log = logging.getLogger(__name__)
 
 GARBAGE_KINDS = ("checksum", "length", "replay", "unknown")
+V2VRx = V2VStateRx | V2VLeaderRx | V2VDistanceRx
 RELAYS = ("radio", "node")
 
 
@@ -143,7 +153,7 @@ class PlantCounters:
     mode_mismatch: int = 0  #: commands whose Mode is not the config's mode (ignored)
     tx_errors: int = 0
     v2v_delivered: int = 0  #: V2V frames delivered to a node by its emulated radio
-    v2v_lost: int = 0  #: V2V deliveries lost (loss or outage)
+    v2v_lost: int = 0  #: V2V frames lost (loss or outage)
 
 
 class CanPlant:
@@ -229,9 +239,15 @@ class CanPlant:
         self.v2v_delay_ticks = channel.delay_ticks
         self.v2v_leader_ticks = channel.leader_ticks.tolist()  # radio relay, per follower
         self.v2v_hop_ticks = max(1, math.ceil(self.v2v.hop_delay / self.dt - 1e-9))
-        self._v2v_due: collections.defaultdict[int, list[V2VStateRx | V2VLeaderRx]] = (
-            collections.defaultdict(list)
+        cooperation = config.cooperation
+        self.distance = cooperation is not None and cooperation.leader_distance > 0.0
+        # due tick -> the messages to deliver then, each a list of frames lost or delivered whole
+        self._v2v_due: collections.defaultdict[int, list[list[V2VRx]]] = collections.defaultdict(
+            list
         )
+        # receiver -> (due tick, message) of the last V2VStateRx queued for it: the V2VDistance
+        # its sender sends in the same tick rides in that message
+        self._state_message: dict[int, tuple[int, list[V2VRx]]] = {}
         self._leader_speed = math.nan
 
     @property
@@ -292,32 +308,49 @@ class CanPlant:
         accel = 0.0 if math.isnan(self._leader_speed) else (speed - self._leader_speed) / self.dt
         self._leader_speed = speed
         stamp = stamp_ms(t if self.platoon_clock is None else self.platoon_clock())
-        self._v2v_due[k + self.v2v_delay_ticks].append(V2VStateRx(1, speed, accel, stamp))
+        due = self._v2v_due
+        state: list[V2VRx] = [V2VStateRx(1, speed, accel, stamp)]
+        if self.distance:
+            state.append(V2VDistanceRx(1, 0.0, stamp))  # the leader is at its place
+        due[k + self.v2v_delay_ticks].append(state)
         if self.relay == "node":
-            self._v2v_due[k + self.v2v_delay_ticks].append(V2VLeaderRx(1, speed, accel, stamp, 0))
+            due[k + self.v2v_delay_ticks].append([V2VLeaderRx(1, speed, accel, stamp, 0)])
         else:
             for i, ticks in enumerate(self.v2v_leader_ticks, start=1):
-                self._v2v_due[k + ticks].append(V2VLeaderRx(i, speed, accel, stamp, i - 1))
+                due[k + ticks].append([V2VLeaderRx(i, speed, accel, stamp, i - 1)])
         spec = self.v2v
         outage = spec.lost_after <= t < spec.restored_at
-        for frame in self._v2v_due.pop(k, ()):
+        for message in due.pop(k, ()):
             if outage or (spec.loss and self._v2v_rng.random() < spec.loss):
-                self.counters.v2v_lost += 1
+                self.counters.v2v_lost += len(message)
                 continue
-            self.counters.v2v_delivered += 1
-            self._send(self._bus_of[frame.node - 1], self.codec.encode(frame, t), t)
+            self.counters.v2v_delivered += len(message)
+            for frame in message:
+                self._send(self._bus_of[frame.node - 1], self.codec.encode(frame, t), t)
 
-    def _forward_v2v(self, frame: V2VState | V2VLeader) -> None:
+    def _forward_v2v(self, frame: V2VState | V2VLeader | V2VDistance) -> None:
         """Node j's V2V frame, received now: to follower j+1's radio after its channel delay."""
         receiver = frame.node + 1
         if receiver > self.config.vehicles:
             return
+        due = self.tick + self.v2v_delay_ticks
         if type(frame) is V2VState:
-            rx = V2VStateRx(receiver, frame.speed, frame.accel, frame.stamp)
-            self._v2v_due[self.tick + self.v2v_delay_ticks].append(rx)
+            message: list[V2VRx] = [V2VStateRx(receiver, frame.speed, frame.accel, frame.stamp)]
+            self._v2v_due[due].append(message)
+            if self.distance:
+                self._state_message[receiver] = (due, message)
+        elif type(frame) is V2VDistance:
+            if not self.distance:
+                return
+            rx = V2VDistanceRx(receiver, frame.distance_error, frame.stamp)
+            queued = self._state_message.get(receiver)
+            if queued is not None and queued[0] == due:
+                queued[1].append(rx)  # part of the state message sent in this tick
+            else:
+                self._v2v_due[due].append([rx])  # no state this tick (real time): on its own
         elif self.relay == "node":
             rx = V2VLeaderRx(receiver, frame.speed, frame.accel, frame.stamp, frame.hops)
-            self._v2v_due[self.tick + self.v2v_hop_ticks].append(rx)
+            self._v2v_due[self.tick + self.v2v_hop_ticks].append([rx])
 
     def _send_sensor(self, frame: FrontRange | RearRange | Speed, vehicle: int, t: float) -> None:
         msg = self.codec.encode(frame, t)
@@ -406,7 +439,7 @@ class CanPlant:
                 self.margin[i] = frame.funnel_margin
                 self.state[i] = int(frame.state)
             return 0
-        if type(frame) in (V2VState, V2VLeader):
+        if type(frame) in (V2VState, V2VLeader, V2VDistance):
             if self.cooperative:
                 self._forward_v2v(frame)
             return 0

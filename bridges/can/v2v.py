@@ -15,6 +15,17 @@ Each tick :meth:`V2VLink.tick`
    state it holds is at most ``cooperation.timeout`` old, that state relayed as ``V2VLeader``
    with ``Hops + 1`` and the leader's stamp unchanged (so every hop's delay shows in the age).
 
+With ``cooperative.leader_distance`` > 0 the radio also delivers the predecessor's distance error
+to the leader as ``V2VDistanceRx`` (follower 1: the leader's, 0), passed on as
+``cooperate(stamp, predecessor_distance=...)`` with the same stamp conversion and future-stamp
+rejection, and each tick the link sends the node's own ``controller.distance_error`` as
+``V2VDistance``. :meth:`V2VLink.tick` runs before ``controller.step``, so that is the value the
+previous tick's step computed, stamped with the previous tick's time (one tick older than the
+``V2VState`` beside it; the receiver brings it to now with its odometry, so the extra tick costs
+nothing but age). It is sent only while the controller is engaged (engaged now means that step
+ran in the previous tick) and the value is finite. With ``leader_distance`` 0 none of this
+exists: no filter, no frame.
+
 The controller ages the information and degrades to its fallback (``Status.V2V_LOST``) when it
 is too old; nothing here decides about safety. Without a ``cooperative:`` section the link is
 inert: no filters, no frames. Frames may arrive on a receive thread while :meth:`tick` runs on
@@ -31,6 +42,8 @@ import can
 
 from bridges.can.codec import (
     Codec,
+    V2VDistance,
+    V2VDistanceRx,
     V2VLeader,
     V2VLeaderRx,
     V2VState,
@@ -69,29 +82,30 @@ class V2VLink:
         cooperation = controller.cooperation
         self.enabled = cooperation is not None
         self.relay_timeout = cooperation.timeout if cooperation is not None else 0.0
+        #: the config uses the distance error to the leader: V2VDistance out, V2VDistanceRx in
+        self.distance_enabled = self.enabled and cooperation.leader_distance > 0.0
+        self._rx_types: tuple[type, ...] = (V2VStateRx, V2VLeaderRx) if self.enabled else ()
+        if self.distance_enabled:
+            self._rx_types += (V2VDistanceRx,)
         self.received = 0  #: V2V frames accepted from the radio
         self.rejected = 0  #: frames dropped for a stamp from the future
         self.leader_age = math.inf  #: age [s] of the newest leader state at the last tick
         self.leader_hops = -1  #: radio hops it took to reach this node (-1: none yet)
-        self._ids = (
-            {codec.arbitration_id(cls, vehicle) for cls in (V2VStateRx, V2VLeaderRx)}
-            if self.enabled
-            else set()
-        )
+        self._ids = {codec.arbitration_id(cls, vehicle) for cls in self._rx_types}
         self._state: V2VStateRx | None = None  # newest received, written by on_message
         self._leader: V2VLeaderRx | None = None
+        self._distance: V2VDistanceRx | None = None
         self._fed_state: V2VStateRx | None = None  # last passed to cooperate
         self._fed_leader: V2VLeaderRx | None = None
+        self._fed_distance: V2VDistanceRx | None = None
         self._speed = math.nan  # own speed and tick time of the previous tick
         self._speed_t = math.nan
+        self._previous_now = math.nan  # platoon clock of the previous tick (its step's stamp)
 
     def filters(self) -> list[dict[str, Any]]:
-        """Acceptance filters of the two frames the radio delivers to this node."""
-        if not self.enabled:
-            return []
-        return [
-            self.codec.acceptance_filter(cls, self.vehicle) for cls in (V2VStateRx, V2VLeaderRx)
-        ]
+        """Acceptance filters of the frames the radio delivers to this node (two, or three with
+        ``leader_distance``; none without cooperation)."""
+        return [self.codec.acceptance_filter(cls, self.vehicle) for cls in self._rx_types]
 
     def on_message(self, msg: can.Message) -> bool:
         """Take ``msg`` if it is a V2V frame for this node (True: consumed, valid or not)."""
@@ -104,9 +118,12 @@ class V2VLink:
         elif isinstance(frame, V2VLeaderRx):
             self._leader = frame
             self.received += 1
+        elif isinstance(frame, V2VDistanceRx):
+            self._distance = frame
+            self.received += 1
         return True
 
-    def tick(self, t: float, speed: float | None) -> list[V2VState | V2VLeader]:
+    def tick(self, t: float, speed: float | None) -> list[V2VState | V2VLeader | V2VDistance]:
         """Feed the controller what arrived since the last tick; the frames to send now.
 
         ``t``: the tick time (the controller's time base); ``speed``: the node's own speed
@@ -141,7 +158,13 @@ class V2VLink:
                     relay = V2VLeader(
                         self.vehicle, leader.speed, leader.accel, leader.stamp, self.leader_hops
                     )
-        frames: list[V2VState | V2VLeader] = []
+        distance = self._distance
+        if distance is not None and distance is not self._fed_distance:
+            self._fed_distance = distance
+            stamp = self._stamp(t, now, distance.stamp)
+            if stamp is not None:
+                self.controller.cooperate(stamp, predecessor_distance=distance.distance_error)
+        frames: list[V2VState | V2VLeader | V2VDistance] = []
         if speed is not None and math.isfinite(speed):
             accel = (speed - self._speed) / (t - self._speed_t) if t > self._speed_t else 0.0
             self._speed, self._speed_t = speed, t
@@ -150,6 +173,11 @@ class V2VLink:
             self._speed = self._speed_t = math.nan
         if relay is not None:
             frames.append(relay)
+        if self.distance_enabled:
+            own = self.controller.distance_error
+            if self.controller.engaged and math.isfinite(own) and self._previous_now < now:
+                frames.append(V2VDistance(self.vehicle, own, stamp_ms(self._previous_now)))
+            self._previous_now = now
         return frames
 
     def _stamp(self, t: float, now: float, wire: int, count: bool = True) -> float | None:

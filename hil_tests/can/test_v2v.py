@@ -6,7 +6,10 @@ the controller; the HIL tests run cooperative platoons in lock-step and cut V2V 
 
 from __future__ import annotations
 
+import contextlib
 import math
+import uuid
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,6 +21,8 @@ from bridges.can.bus import open_bus
 from bridges.can.codec import (
     Codec,
     NodeState,
+    V2VDistance,
+    V2VDistanceRx,
     V2VLeader,
     V2VLeaderRx,
     V2VState,
@@ -34,14 +39,18 @@ from ppc_embedded.sim.v2v import V2VSpec
 
 V2V_LOST = int(Status.V2V_LOST)
 COOPERATIVE = {"leader_speed": 1.0, "timeout": 0.5}  # leader speed feed-forward (issue 9)
+WITH_DISTANCE = Cooperation(leader_speed=1.0, leader_distance=1.0)
 
 
 @dataclass
 class RecordingController:
-    """What V2VLink uses of a VehicleController: ``cooperation`` and ``cooperate``."""
+    """What V2VLink uses of a VehicleController: ``cooperation``, ``cooperate``, ``engaged``
+    and ``distance_error`` (set by the test as step() would)."""
 
     cooperation: Cooperation | None = field(default_factory=lambda: Cooperation(leader_speed=1.0))
     calls: list[tuple[float, dict[str, float]]] = field(default_factory=list)
+    engaged: bool = True
+    distance_error: float = 0.0
 
     def cooperate(self, stamp: float, **values: float) -> None:
         self.calls.append((stamp, values))
@@ -106,11 +115,141 @@ def test_future_stamps_wrong_frames_and_inert_link():
     assert not inert.on_message(radio.encode(V2VStateRx(3, 20.0, 0.0, 0)))
 
 
+def test_distance_error_goes_out_with_the_previous_ticks_stamp():
+    """leader_distance > 0: each tick the node sends the distance error its previous step
+    computed, stamped with that tick's time (tick() runs before step()); nothing on the first
+    tick, while not engaged, or when the error is not finite."""
+    link, ctrl, _ = link_and_radio(cooperation=WITH_DISTANCE)
+    assert link.tick(2.00, 10.0) == [V2VState(3, 10.0, 0.0, stamp_ms(2.00))]  # no step yet
+    ctrl.distance_error = 0.25  # what step(2.00) computed
+    own, distance = link.tick(2.01, 10.0)
+    assert own.stamp == stamp_ms(2.01) and distance == V2VDistance(3, 0.25, stamp_ms(2.00))
+    ctrl.distance_error = -0.125
+    assert link.tick(2.02, None) == [V2VDistance(3, -0.125, stamp_ms(2.01))]  # without a speed
+    ctrl.distance_error = math.nan
+    assert link.tick(2.03, 10.0) == [V2VState(3, 10.0, 0.0, stamp_ms(2.03))]
+    ctrl.distance_error, ctrl.engaged = 0.5, False
+    assert link.tick(2.04, 10.0) == [V2VState(3, 10.0, 0.0, stamp_ms(2.04))]
+
+
+def test_received_distance_error_reaches_the_controller_with_its_stamp():
+    """The predecessor's V2VDistanceRx, 20 ms old, is passed once as predecessor_distance with
+    the stamp in the controller's time base; one from the future is dropped and counted."""
+    link, ctrl, radio = link_and_radio(cooperation=WITH_DISTANCE)
+    assert len(link.filters()) == 3
+    t = 7.5
+    assert link.on_message(radio.encode(V2VDistanceRx(3, -0.4, stamp_ms(t - 0.02))))
+    link.tick(t, 10.0)
+    link.tick(t + 0.01, 10.0)  # nothing new: not fed again
+    ((stamp, values),) = ctrl.calls
+    assert stamp == pytest.approx(t - 0.02) and values == {"predecessor_distance": -0.4}
+    assert link.on_message(radio.encode(V2VDistanceRx(3, 0.1, stamp_ms(t + 0.3))))
+    link.tick(t + 0.02, 10.0)
+    assert len(ctrl.calls) == 1 and link.rejected == 1 and link.received == 2
+    assert not link.on_message(radio.encode(V2VDistanceRx(4, 0.1, stamp_ms(t))))  # not ours
+
+
+def test_without_leader_distance_no_distance_frames():
+    """leader_distance 0 (every existing config): no filter for V2VDistanceRx, a delivered one
+    is not taken, and no V2VDistance goes out whatever distance_error holds."""
+    link, ctrl, radio = link_and_radio()
+    assert len(link.filters()) == 2
+    assert not link.on_message(radio.encode(V2VDistanceRx(3, 0.2, stamp_ms(1.0))))
+    ctrl.distance_error = 0.3
+    link.tick(1.0, 10.0)
+    assert all(type(f) is not V2VDistance for f in link.tick(1.01, 10.0))
+    assert ctrl.calls == []
+
+
 def cooperative(name: str = "paper_pf_100hz.yaml", **platoon):
     config = load_config(config_path(name))
     if platoon:
         config = config.replace("platoon", **platoon)
     return config.replace("cooperative", **COOPERATIVE)
+
+
+@contextlib.contextmanager
+def plant_and_radios(config, v2v: V2VSpec) -> Iterator[tuple[CanPlant, list]]:
+    """A real-time (free-running, no Ticker) plant on one virtual bus per vehicle, and the
+    nodes' ends of those buses, without nodes: the test plays them. Everything closed after."""
+    prefix = f"radio-{uuid.uuid4().hex[:8]}"
+    n = config.vehicles
+    buses = [open_bus("virtual", f"{prefix}-{i % n + 1}") for i in range(2 * n)]
+    try:
+        plant = CanPlant(config, buses[:n], lockstep=False, v2v=v2v)
+        try:
+            yield plant, buses[n:]  # the nodes' ends of the same channels
+        finally:
+            plant.close()
+    finally:
+        for bus in buses:
+            bus.shutdown()
+
+
+def received(codec: Codec, bus, kinds: tuple[type, ...] = (V2VStateRx, V2VDistanceRx)) -> list:
+    """The frames of ``kinds`` waiting on ``bus`` (default: the predecessor's message)."""
+    frames = (codec.decode(msg) for msg in iter(lambda: bus.recv(0.0), None))
+    return [f for f in frames if type(f) in kinds]
+
+
+def distance_config(n: int = 3, leader_distance: float = 1.0):
+    return cooperative(vehicles=n).replace("cooperative", leader_distance=leader_distance)
+
+
+def test_plant_carries_the_distance_error_with_the_state_message():
+    """Node 2's V2VState and V2VDistance of one tick reach follower 3 together after the
+    channel delay (50 ms = 5 ticks) as V2VStateRx + V2VDistanceRx; the leader's message to
+    follower 1 carries DistanceError 0 with the leader's stamp."""
+    node, rx = Codec(), [Codec() for _ in range(3)]  # one per bus: each gets the PlantSync
+    with plant_and_radios(distance_config(), V2VSpec(delay=0.05)) as (plant, radios):
+        radios[1].send(node.encode(V2VState(2, 10.0, 0.5, stamp_ms(0.0))))
+        radios[1].send(node.encode(V2VDistance(2, 0.123, stamp_ms(-0.01))))
+        got = []
+        for _ in range(7):
+            plant.step()
+            got.append([received(codec, bus) for codec, bus in zip(rx, radios, strict=True)])
+    assert all(frames == [[], [], []] for frames in got[:5])
+    to_1, to_2, to_3 = got[5]
+    assert to_3 == [V2VStateRx(3, 10.0, 0.5, 0), V2VDistanceRx(3, 0.123, stamp_ms(-0.01))]
+    assert to_1 == [V2VStateRx(1, 0.0, 0.0, 0), V2VDistanceRx(1, 0.0, 0)]  # the leader's, t = 0
+    assert got[6] == [[V2VStateRx(1, 0.0, 0.0, 10), V2VDistanceRx(1, 0.0, 10)], [], []]
+    assert to_2 == []  # node 1 sent nothing
+    assert all(codec.rejected == 0 for codec in rx)
+
+
+def test_plant_loses_the_distance_error_with_its_state_and_in_an_outage():
+    """20 % loss: each of node 2's messages reaches follower 3 whole (state and distance error)
+    or not at all, drawn once per message; nothing arrives during the outage 0.5-1 s."""
+    node, rx = Codec(), Codec()
+    spec = V2VSpec(delay=0.01, loss=0.2, lost_after=0.5, restored_at=1.0)
+    with plant_and_radios(distance_config(), spec) as (plant, radios):
+        per_tick = []
+        for k in range(150):
+            radios[1].send(node.encode(V2VState(2, 10.0, 0.0, stamp_ms(k / 100))))
+            radios[1].send(node.encode(V2VDistance(2, 0.001 * k, stamp_ms((k - 1) / 100))))
+            plant.step()
+            per_tick.append([type(f) for f in received(rx, radios[2])])
+        lost = plant.counters.v2v_lost
+    assert all(kinds in ([], [V2VStateRx, V2VDistanceRx]) for kinds in per_tick)
+    whole = [k for k, kinds in enumerate(per_tick) if kinds]
+    outage = range(50, 100)
+    assert not set(whole) & set(outage) and lost > 0
+    missing = [k for k in range(1, 150) if k not in outage and k not in whole]
+    assert 0.1 < len(missing) / 99 < 0.3  # the loss, once per message
+
+
+def test_plant_without_leader_distance_sends_no_distance_frames():
+    """leader_distance 0: no V2VDistanceRx to follower 1, and a node's V2VDistance (a node
+    with another config) is not forwarded."""
+    node, rx = Codec(), [Codec() for _ in range(3)]
+    with plant_and_radios(distance_config(leader_distance=0.0), V2VSpec()) as (plant, radios):
+        got = []
+        for k in range(5):
+            radios[1].send(node.encode(V2VState(2, 10.0, 0.0, stamp_ms(k / 100))))
+            radios[1].send(node.encode(V2VDistance(2, 0.2, stamp_ms(k / 100))))
+            plant.step()
+            got += [f for codec, bus in zip(rx, radios, strict=True) for f in received(codec, bus)]
+    assert got and {type(f) for f in got} == {V2VStateRx}
 
 
 def v2v_lost(s, start: float = -np.inf, stop: float = np.inf) -> np.ndarray:
