@@ -7,8 +7,11 @@ Then, at the largest N: V2V with delay/loss/relay hops, V2V lost at 30 s, lost a
 restored at 60 s (for these the nominal funnel is left on purpose while degraded, so the
 verdict is the gap band: no collision, no gap above Delta_con).
 
-    python benchmarks/large_platoon.py [--seeds 1-10] [--vehicles 10 25 50 100 150]
+    python benchmarks/large_platoon.py [--config config/large_pf_relay_100hz.yaml]
+                                       [--seeds 1-10] [--vehicles 10 25 50 100 150]
                                        [--rho-inf 0.05 --kp 0.0125]   (the config's by default)
+
+E_ss also for the V2V cases (eq. metric2 over the whole run, degraded spells included).
 """
 
 from __future__ import annotations
@@ -59,18 +62,22 @@ def run(config, seed: int, v2v: V2VSpec | None = None) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--config", type=Path, default=CONFIG, help="default: %(default)s")
     parser.add_argument("--seeds", type=seeds, default=seeds("1-10"), help="e.g. 1-10")
     parser.add_argument("--vehicles", type=int, nargs="+", default=[10, 25, 50, 100, 150])
     parser.add_argument("--rho-inf", type=float, help="funnel.rho_inf instead of the config's")
     parser.add_argument("--kp", type=float, help="gains.kp instead of the config's")
     args = parser.parse_args()
-    base = load_config(CONFIG)
+    base = load_config(args.config)
     if args.rho_inf is not None:
         base = base.replace("funnel", rho_inf=args.rho_inf)
     if args.kp is not None:
         base = base.replace("gains", kp=args.kp)
     print(f"rho_inf {base.funnels[0].rho_inf:g} m, kp {base.kp[0]:g}")
-    print(f"{CONFIG.name}: {base.rate_hz:g} Hz, |u| <= {base.output_limit:g} N, seeds {args.seeds}")
+    print(
+        f"{args.config.name}: {base.rate_hz:g} Hz, |u| <= {base.output_limit:g} N, "
+        f"seeds {args.seeds}"
+    )
     print(
         f"{'N':>4} {'held':>6} {'margin':>7} {'peak|u| N':>10} {'amplif.':>8} "
         f"{'amp<=1':>6} {'L2 amp':>6} {'worst |e| m':>11} {'vs N0':>6} {'E_ss':>9} "
@@ -108,7 +115,8 @@ def main() -> None:
         print(
             f"  {name:36s} nominal funnels held {held}/{len(runs)}, "
             f"margin {min(r['margin'] for r in runs):8.3f}, "
-            f"peak |u| {max(r['peak_u'] for r in runs):6.0f} N, gaps {low:.3f}-{high:.3f} m "
+            f"peak |u| {max(r['peak_u'] for r in runs):6.0f} N, "
+            f"E_ss {np.mean([r['e_ss'] for r in runs]):.3g}, gaps {low:.3f}-{high:.3f} m "
             f"({'inside the band' if inside else 'OUTSIDE the band'})"
         )
 

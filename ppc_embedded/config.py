@@ -73,6 +73,8 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "range_rate_filter": 0.05,  # s, low-pass time constant of the range rate
         "fallback_filter": 1.0,  # s, low-pass of the fallback's predecessor speed estimate
         "max_accel": 20.0,  # m/s^2: larger received |a| is rejected (counts 0)
+        "leader_distance": 0.0,  # weight of the predecessor's distance error to the leader, [0, 1]
+        "max_distance_error": 1.0,  # m: a received distance error is clamped to +-this
     },
 }
 OPTIONAL_SECTIONS = (
@@ -382,7 +384,11 @@ class _Parser:
                 "guards.safe_command",
                 f"|{guards.safe_command:g}| exceeds limits.output = {output_limit:g}",
             )
-        cooperation = self.cooperation(data) if data.get("cooperative") is not None else None
+        cooperation = (
+            self.cooperation(data, (headway, architecture, mode))
+            if data.get("cooperative") is not None
+            else None
+        )
         if "simulation" in data:
             self.mapping(data["simulation"], "simulation")  # validated by ppc_embedded.sim
         return PlatoonConfig(
@@ -405,7 +411,8 @@ class _Parser:
             headway=headway,
         )
 
-    def cooperation(self, data: Mapping[str, Any]) -> Cooperation:
+    def cooperation(self, data: Mapping[str, Any], spacing: tuple[float, str, str]) -> Cooperation:
+        """The ``cooperative:`` section; ``spacing`` = (headway, architecture, mode)."""
         values = self.section(data, "cooperative")
         out: dict[str, Any] = {}
         for key, value in values.items():
@@ -416,13 +423,22 @@ class _Parser:
                 out[key] = value
             elif key == "fallback":
                 out[key] = self.choice(value, where, FALLBACKS)
-            elif key in ("timeout", "max_accel", "fallback_kp"):
+            elif key in ("timeout", "max_accel", "fallback_kp", "max_distance_error"):
                 out[key] = self.number(value, where, gt=0)
             else:
                 out[key] = self.number(value, where, ge=0)
-        for key in ("leader_speed", "predecessor_speed"):
+        for key in ("leader_speed", "predecessor_speed", "leader_distance"):
             if out[key] > 1:
                 raise self.error(f"cooperative.{key}", f"must be <= 1, got {out[key]:g}")
+        if out["leader_distance"] and not (
+            spacing == (0.0, "pf", "dynamic") and out["leader_speed"] > 0
+        ):
+            raise self.error(
+                "cooperative.leader_distance",
+                "needs architecture: pf, mode: dynamic (the own speed), platoon.headway: 0 and "
+                "cooperative.leader_speed > 0 (the leader's speed brings the received error to "
+                "now)",
+            )
         return self.build(Cooperation, "cooperative", out)
 
     def vehicle_overrides(self, value: Any, vehicles: int) -> dict[int, dict[str, Any]]:

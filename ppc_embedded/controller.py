@@ -75,6 +75,7 @@ _NOT_ENGAGED = int(Status.NOT_ENGAGED)
 _SAFE = _TIMEOUT | _NOT_ENGAGED
 _V2V_LOST = int(Status.V2V_LOST)
 _INF = math.inf
+ODOMETRY_TICKS = 1024  #: ticks of own odometry kept to bring a received distance error to now
 
 
 def _require(ok: bool, message: str) -> None:
@@ -190,6 +191,19 @@ class Cooperation:
     * ``none``: the lost terms count 0.
 
     Lost accelerations count 0.
+
+    ``leader_distance`` (beta, not in the paper): the position funnel acts on
+    ``e_i + beta * E_{i-1}`` instead of ``e_i``, where ``E_{i-1}`` is the predecessor's
+    distance error to the leader (``p_0 - p_{i-1} - (i-1) d_0``, the paper's e_{p0,i-1} of eq.
+    metric) received by V2V. Every vehicle broadcasts its own ``E_i = e_i + E_{i-1}``, so with
+    beta = 1 follower i regulates its distance error to the leader: the gap errors no longer
+    add up along the string (leader-predecessor following, as in Swaroop and Hedrick's
+    constant-spacing platoons with leader information). The received value is brought to now
+    with the vehicle's own odometry, ``E_{i-1}(t) = E_{i-1}(t_s) + W_i(t) - W_i(t_s)`` with
+    ``W_i = integral(v_0 - v_i) dt - gap_i`` (its front gap and speed, the leader's speed), so
+    the message's age does not enter the gap loop. A distance error older than ``timeout`` is
+    lost (fallback; the vehicle then broadcasts its own gap error alone, so its followers
+    regulate their distance to it); a received one is clamped to ``+-max_distance_error``.
     """
 
     leader_speed: float = 0.0
@@ -204,9 +218,11 @@ class Cooperation:
     range_rate_filter: float = 0.05
     fallback_filter: float = 1.0
     max_accel: float = 20.0
+    leader_distance: float = 0.0
+    max_distance_error: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("leader_speed", "predecessor_speed"):
+        for name in ("leader_speed", "predecessor_speed", "leader_distance"):
             value = getattr(self, name)
             _require(
                 math.isfinite(value) and 0.0 <= value <= 1.0,
@@ -234,6 +250,12 @@ class Cooperation:
                 f"{name} must be finite and >= 0, got {value!r}",
             )
         _finite_positive("max_accel", self.max_accel)
+        _finite_positive("max_distance_error", self.max_distance_error)
+        _require(
+            self.leader_distance == 0.0 or self.leader_speed > 0.0,
+            "leader_distance needs leader_speed > 0 (the leader's speed brings the received "
+            "distance error to now)",
+        )
 
     @property
     def needs_leader(self) -> bool:
@@ -242,6 +264,10 @@ class Cooperation:
     @property
     def needs_predecessor(self) -> bool:
         return self.predecessor_speed > 0.0 or self.predecessor_accel > 0.0
+
+    @property
+    def needs_distance(self) -> bool:
+        return self.leader_distance > 0.0
 
 
 class VehicleController:
@@ -317,6 +343,8 @@ class VehicleController:
         "_max_accel",
         "_needs_leader",
         "_needs_predecessor",
+        "_w_distance",
+        "_max_distance_error",
         # state
         "_engaged",
         "_t0",
@@ -343,6 +371,14 @@ class VehicleController:
         "_degraded",
         "_ff_offset",
         "_wide_until",
+        "_distance",
+        "_distance_stamp",
+        "_distance_anchor",
+        "_odometry",
+        "_odometry_gap",
+        "_odometry_t",
+        "_odometry_w",
+        "_odometry_head",
         # last tick, for introspection
         "e_p",
         "rho_p",
@@ -358,6 +394,7 @@ class VehicleController:
         "flags",
         "v_ff",
         "a_ff",
+        "distance_error",
     )
 
     def __init__(
@@ -463,6 +500,15 @@ class VehicleController:
         self._max_accel = co.max_accel
         self._needs_leader = co.needs_leader
         self._needs_predecessor = co.needs_predecessor
+        self._w_distance = co.leader_distance
+        self._max_distance_error = co.max_distance_error
+        _require(
+            co.leader_distance == 0.0
+            or (architecture == "pf" and mode == "dynamic" and front.headway == 0.0),
+            "cooperation.leader_distance needs architecture 'pf', mode 'dynamic' and no headway",
+        )
+        self._odometry_t = [-_INF] * ODOMETRY_TICKS
+        self._odometry_w = [0.0] * ODOMETRY_TICKS
         self.reset()
 
     def reset(self) -> None:
@@ -490,6 +536,14 @@ class VehicleController:
         self._ff_offset = 0.0
         self._wide_until = -math.inf
         self.v_ff = self.a_ff = 0.0
+        self._distance = self._distance_anchor = self._odometry = 0.0
+        self._distance_stamp = -_INF
+        self._odometry_gap = math.nan
+        for k in range(ODOMETRY_TICKS):
+            self._odometry_t[k] = -_INF
+            self._odometry_w[k] = 0.0
+        self._odometry_head = 0
+        self.distance_error = 0.0
 
     @property
     def engaged(self) -> bool:
@@ -515,6 +569,7 @@ class VehicleController:
         leader_accel: float = math.nan,
         predecessor_speed: float = math.nan,
         predecessor_accel: float = math.nan,
+        predecessor_distance: float = math.nan,
     ) -> None:
         """Store V2V information valid at ``stamp`` (the sender's time, same base as ``step``).
 
@@ -522,9 +577,11 @@ class VehicleController:
         stamped more than the timeout ahead of ``step``'s t is discarded there (clock skew).
         A speed is taken when finite with ``|v| <= max_speed`` and ``stamp`` is finite and not
         older than what is stored (late messages do not overwrite newer ones); its acceleration
-        rides along when finite with ``|a| <= max_accel``, else counts 0. A call that stores
-        nothing while giving a non-NaN value, or with a non-finite stamp, is counted in
-        ``v2v_rejected``.
+        rides along when finite with ``|a| <= max_accel``, else counts 0. The predecessor's
+        distance error to the leader (``Cooperation.leader_distance``) is taken when finite and
+        not older than the stored one, clamped to ``+-max_distance_error``, and anchored at this
+        vehicle's odometry of ``stamp``. A call that stores nothing while giving a non-NaN
+        value, or with a non-finite stamp, is counted in ``v2v_rejected``.
         """
         try:
             usable = -_INF < stamp < _INF
@@ -560,6 +617,14 @@ class VehicleController:
                         predecessor_accel if -max_accel <= predecessor_accel <= max_accel else 0.0
                     )
                     self._predecessor_stamp = stamp
+                    stored = True
+            if predecessor_distance == predecessor_distance:
+                given = True
+                if usable and stamp >= self._distance_stamp and -_INF < predecessor_distance < _INF:
+                    limit = self._max_distance_error
+                    self._distance = min(max(predecessor_distance, -limit), limit)
+                    self._distance_stamp = stamp
+                    self._distance_anchor = self._odometry_at(stamp)
                     stored = True
         except TypeError:
             given = True
@@ -638,6 +703,15 @@ class VehicleController:
             if self._cooperative:
                 lost = self._feedforward(t, front_gap, fresh_gap, speed)
                 flags |= lost
+                if self._w_distance:
+                    distance = self._odometry - self._distance_anchor + self._distance
+                    limit = self._max_distance_error
+                    distance = min(max(distance, -limit), limit)
+                    if lost:  # a lost term counts 0 (the followers get the error to here)
+                        self.distance_error = e_p
+                    else:
+                        e_p += self._w_distance * distance
+                        self.distance_error = e_p
                 if self._hold_fallback:
                     if lost:
                         self._wide_until = _INF
@@ -780,11 +854,15 @@ class VehicleController:
                 self._leader_speed, self._leader_accel, age if age > 0.0 else 0.0, self._extrapolate
             )
             leader_accel = self._leader_accel
+            odometry_speed = leader
         else:
             if self._needs_leader:
                 flags = _V2V_LOST
             leader = predecessor
             leader_accel = 0.0
+            odometry_speed = speed  # no leader speed: the distance is lost anyway (needs_leader)
+        if self._w_distance:
+            flags |= self._integrate_odometry(t, dt, front_gap, speed, odometry_speed)
         if self._hold_fallback:
             if flags:
                 self.a_ff = self._ff_offset = 0.0  # v_ff holds its last value
@@ -798,6 +876,41 @@ class VehicleController:
             leader_accel, predecessor_accel, self._g_leader_accel, self._g_predecessor_accel
         )
         return flags
+
+    def _integrate_odometry(
+        self, t: float, dt: float, front_gap: float, speed: float, leader: float
+    ) -> int:
+        """``W += (v_0 - v_i) dt - (gap change)``, kept per tick; the flag if the distance is lost.
+
+        ``W(t) - W(t_s)`` is how much the predecessor's distance error to the leader changed
+        since ``t_s`` (its rate is ``v_0 - v_{i-1}``, and ``v_{i-1} = v_i + d gap / dt``).
+        """
+        if dt < _INF:
+            self._odometry += (leader - speed) * dt - (front_gap - self._odometry_gap)
+        self._odometry_gap = front_gap
+        head = (self._odometry_head + 1) % ODOMETRY_TICKS
+        self._odometry_head = head
+        self._odometry_t[head] = t
+        self._odometry_w[head] = self._odometry
+        timeout = self._v2v_timeout
+        age = t - self._distance_stamp
+        if age < -timeout:  # from the future (clock skew): discard
+            self._distance_stamp = -_INF
+        return 0 if -timeout <= age <= timeout else _V2V_LOST
+
+    def _odometry_at(self, stamp: float) -> float:
+        """``W`` of the newest kept tick at or before ``stamp`` (the oldest kept, if none)."""
+        times = self._odometry_t
+        head = self._odometry_head
+        k = head
+        for _ in range(ODOMETRY_TICKS):
+            if times[k] <= stamp:
+                return self._odometry_w[k]
+            previous = (k - 1) % ODOMETRY_TICKS
+            if times[previous] == -_INF:  # k is the oldest tick kept
+                break
+            k = previous
+        return self._odometry_w[k]
 
     # --- derived introspection (computed on read, nothing stored per tick) -------------------
     @property

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ppc_embedded.config import PlatoonConfig
-from ppc_embedded.controller import Status
+from ppc_embedded.controller import ODOMETRY_TICKS, Status
 from ppc_embedded.law import (
     cooperative_feedforward,
     extrapolated_speed,
@@ -93,6 +93,16 @@ class BatchController:
         self.rate_gap: np.ndarray | None = None
         self.v_ff = np.zeros(n)
         self.a_ff = np.zeros(n)
+        # the predecessor's distance error to the leader (Cooperation.leader_distance)
+        self.distance = np.zeros(n)
+        self.distance_stamp = np.full(n, -np.inf)
+        self.distance_anchor = np.zeros(n)
+        self.distance_error = np.zeros(n)  # what each vehicle broadcasts
+        self.odometry = np.zeros(n)
+        self.odometry_gap: np.ndarray | None = None
+        self.odometry_t = np.full(ODOMETRY_TICKS, -np.inf)
+        self.odometry_w = np.zeros((ODOMETRY_TICKS, n))
+        self.odometry_head = 0
 
     def cooperate(
         self,
@@ -101,12 +111,14 @@ class BatchController:
         leader_accel=np.nan,
         predecessor_speed=np.nan,
         predecessor_accel=np.nan,
+        predecessor_distance=np.nan,
     ) -> None:
         """``VehicleController.cooperate`` for all N at once (scalars broadcast to (N,)).
 
         Per vehicle: a finite speed within ``+-max_speed`` with a finite stamp not older than
         the stored one is stored with its acceleration (0 when not finite or beyond
-        ``max_accel``); NaN entries keep what is stored.
+        ``max_accel``); a finite distance error likewise, clamped and anchored at the
+        odometry of its stamp; NaN entries keep what is stored.
         """
         n = self.n
         stamp = np.broadcast_to(np.asarray(stamp, dtype=float), (n,))
@@ -127,6 +139,17 @@ class BatchController:
             stored_speed[take] = speed[take]
             stored_accel[take] = np.where(np.abs(accel) <= max_accel, accel, 0.0)[take]
             stored_stamp[take] = stamp[take]
+        distance = np.broadcast_to(np.asarray(predecessor_distance, dtype=float), (n,))
+        take = np.isfinite(stamp) & (stamp >= self.distance_stamp) & np.isfinite(distance)
+        if take.any():
+            limit = self.cooperation.max_distance_error if self.cooperation else 1.0
+            self.distance[take] = np.clip(distance[take], -limit, limit)
+            self.distance_stamp[take] = stamp[take]
+            # the newest kept tick at or before each stamp (ring order: oldest first)
+            order = (self.odometry_head + 1 + np.arange(ODOMETRY_TICKS)) % ODOMETRY_TICKS
+            at = np.searchsorted(self.odometry_t[order], stamp[take], side="right") - 1
+            rows = order[np.maximum(at, 0)]
+            self.distance_anchor[take] = self.odometry_w[rows, np.flatnonzero(take)]
 
     def feedforward(self, t: float, gaps: np.ndarray, speeds: np.ndarray) -> np.ndarray:
         """Set ``v_ff`` and ``a_ff`` as ``VehicleController._feedforward``; returns the flags."""
@@ -164,6 +187,10 @@ class BatchController:
         leader_accel = np.where(fresh, self.leader_accel, 0.0)
         if co.needs_leader:
             lost = lost | ~fresh
+        if co.needs_distance:  # as VehicleController: own speed where the leader's is lost
+            lost = lost | self.integrate_odometry(
+                t, dt, gaps, speeds, np.where(fresh, leader, speeds)
+            )
         v_ff = cooperative_feedforward(leader, predecessor, co.leader_speed, co.predecessor_speed)
         a_ff = cooperative_feedforward(
             leader_accel, predecessor_accel, co.leader_accel, co.predecessor_accel
@@ -176,6 +203,19 @@ class BatchController:
             a_ff = np.where(lost, 0.0, a_ff)
         self.v_ff, self.a_ff = v_ff, a_ff
         return lost * V2V_LOST
+
+    def integrate_odometry(self, t, dt, gaps, speeds, leader) -> np.ndarray:
+        """``VehicleController._integrate_odometry`` for all N; True where the distance is lost."""
+        if self.odometry_gap is not None and dt < np.inf:
+            self.odometry += (leader - speeds) * dt - (gaps - self.odometry_gap)
+        self.odometry_gap = np.array(gaps, dtype=float)
+        self.odometry_head = (self.odometry_head + 1) % ODOMETRY_TICKS
+        self.odometry_t[self.odometry_head] = t
+        self.odometry_w[self.odometry_head] = self.odometry
+        timeout = self.cooperation.timeout
+        age = t - self.distance_stamp
+        self.distance_stamp[age < -timeout] = -np.inf
+        return np.abs(age) > timeout
 
     def position_terms(self, t, e_p: np.ndarray, wide=None):
         """Per-vehicle ``rho^-1 r eps`` of the spacing errors ``e_p``, with clamping; returns
@@ -206,6 +246,15 @@ class BatchController:
         e_p = spacing_error(front_gaps, self.desired, self.headway, speeds)
         if co is not None:
             cooperative = self.feedforward(t, front_gaps, speeds)
+            if co.needs_distance:
+                limit = co.max_distance_error
+                distance = np.clip(
+                    self.odometry - self.distance_anchor + self.distance, -limit, limit
+                )
+                lost = cooperative != 0
+                distance = np.where(lost, 0.0, distance)  # a lost term counts 0
+                e_p = e_p + co.leader_distance * distance
+                self.distance_error = e_p
             switched = None
             if co.fallback == "hold":
                 lost = cooperative != 0

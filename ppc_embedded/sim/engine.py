@@ -85,15 +85,28 @@ class VehicleBackend:
         leader_accel=np.nan,
         predecessor_speed=np.nan,
         predecessor_accel=np.nan,
+        predecessor_distance=np.nan,
     ) -> None:
         """``VehicleController.cooperate`` of each vehicle with its entries of the arrays."""
         n = len(self.controllers)
         columns = [
             np.broadcast_to(np.asarray(x, dtype=float), (n,)).tolist()
-            for x in (stamp, leader_speed, leader_accel, predecessor_speed, predecessor_accel)
+            for x in (
+                stamp,
+                leader_speed,
+                leader_accel,
+                predecessor_speed,
+                predecessor_accel,
+                predecessor_distance,
+            )
         ]
         for c, values in zip(self.controllers, zip(*columns, strict=True), strict=True):
             c.cooperate(*values)
+
+    @property
+    def distance_error(self) -> np.ndarray:
+        """Each vehicle's distance error to the leader, as it broadcasts it (NaN: unknown)."""
+        return np.array([c.distance_error for c in self.controllers])
 
     def step(self, t, front, rear, speeds) -> np.ndarray:
         if rear is None:  # one ideal sensor per gap: the rear gap is the follower's front gap
@@ -194,6 +207,8 @@ def _simulate_sampled(
     channel = None
     if cooperate is not None and (config.cooperation is not None or backend == "custom"):
         channel = Channel(v2v, n, dt, np.random.default_rng([spec.seed, 2]))
+    co = config.cooperation
+    relay_distance = channel is not None and co is not None and co.needs_distance
     j = 0
     for k in range(ticks + 1):
         t = k * dt
@@ -206,9 +221,14 @@ def _simulate_sampled(
             leader, predecessor = channel.deliver(k, t, v)
             cooperate(leader[0], leader_speed=leader[1], leader_accel=leader[2])
             cooperate(
-                predecessor[0], predecessor_speed=predecessor[1], predecessor_accel=predecessor[2]
+                predecessor[0],
+                predecessor_speed=predecessor[1],
+                predecessor_accel=predecessor[2],
+                predecessor_distance=predecessor[3],
             )
         output = controllers.step(t, measured, rear, v[1:])
+        if relay_distance:
+            channel.sent_distance(k, controllers.distance_error)
         buf_t[j] = t
         buf_p[j] = p
         buf_v[j] = v

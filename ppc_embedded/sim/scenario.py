@@ -339,6 +339,13 @@ class _SpecParser:
         )
         if vehicle.mass[0] <= 0:
             raise self.error("vehicle.mass", "must be > 0")
+        co = self.config.cooperation
+        if integrator == "accurate" and co is not None and co.needs_distance:
+            raise self.error(
+                "integrator",
+                "accurate cannot relay cooperative.leader_distance (it needs the ticks of a "
+                "sampled loop): use sampled",
+            )
         if integrator == "accurate" and not vehicle.paper:
             raise self.error(
                 "integrator",

@@ -18,6 +18,12 @@ relays the newest leader state it holds with its hop count. Follower i receives
 * the leader's state after i hops: latency ``delay + (i - 1) * hop_delay``, so the tail of a
   150-vehicle string sees the oldest leader information.
 
+With ``cooperative.leader_distance`` the predecessor's message also carries its distance error
+to the leader as it computed it at the sending tick (``VehicleController.distance_error``, the
+leader's is 0), delivered and lost with the rest of that message: each vehicle recomputes it
+from its own gap and what it received, so the chain's information is one message older per
+vehicle (the receivers bring it to now with their odometry).
+
 Both are rounded up to whole control ticks (a message sent at tick k is used at tick k + 1 at
 the earliest). Each delivery is lost with probability ``loss``, independently per receiver and
 tick; a lost delivery leaves the receiver with what it had, which then ages. Simplification:
@@ -85,8 +91,10 @@ class Channel:
     """Delivers the V2V state of ``n`` followers' predecessors and the leader, tick by tick.
 
     ``deliver(k, t, speeds)`` takes the speeds of leader and followers (N+1,) at tick ``k`` and
-    returns ``(leader, predecessor)``, each ``(stamp, speed, accel)`` arrays of shape (N,) with
-    NaN where nothing arrives this tick (the controllers keep their stored information).
+    returns ``(leader, predecessor)``: ``(stamp, speed, accel)`` and ``(stamp, speed, accel,
+    distance error)`` arrays of shape (N,) with NaN where nothing arrives this tick (the
+    controllers keep their stored information). The distance errors are those given to
+    :meth:`sent_distance` at the sending tick (0 when never given).
     """
 
     def __init__(self, spec: V2VSpec, n: int, dt: float, rng: np.random.Generator) -> None:
@@ -102,7 +110,12 @@ class Channel:
         self.speed = np.zeros((depth, n + 1))  # ring buffer of sent states, by tick % depth
         self.accel = np.zeros((depth, n + 1))
         self.stamp = np.full(depth, -math.inf)
+        self.distance = np.zeros((depth, n + 1))  # column 0: the leader's, always 0
         self.previous: np.ndarray | None = None
+
+    def sent_distance(self, k: int, distance_errors: np.ndarray) -> None:
+        """The followers' distance errors to the leader computed at tick ``k`` (N,), sent now."""
+        self.distance[k % self.depth, 1:] = distance_errors
 
     def deliver(self, k: int, t: float, speeds: np.ndarray):
         accel = (
@@ -117,7 +130,7 @@ class Channel:
         outage = spec.lost_after <= t < spec.restored_at
         nothing = np.full(self.n, np.nan)
         if outage:
-            return (nothing, nothing, nothing), (nothing, nothing, nothing)
+            return (nothing, nothing, nothing), (nothing, nothing, nothing, nothing)
         # predecessor of follower i (index i-1) is column i-1
         sent = k - self.delay_ticks
         ok = np.full(self.n, sent >= 0)
@@ -128,6 +141,7 @@ class Channel:
             np.where(ok, self.stamp[s], np.nan),
             np.where(ok, self.speed[s, :-1], np.nan),
             np.where(ok, self.accel[s, :-1], np.nan),
+            np.where(ok, self.distance[s, :-1], np.nan),
         )
         sent = k - self.leader_ticks
         ok = sent >= 0

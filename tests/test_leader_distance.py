@@ -1,0 +1,165 @@
+"""The relayed distance error to the leader (cooperative.leader_distance): cooperate(), the
+odometry that brings it to now, the fallback, the batch path, the channel, and what it does to
+a string (E_ss of eq. metric2 invariant to N)."""
+
+import copy
+import dis
+import math
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ppc_embedded import ConfigError, Funnel, Status, VehicleController, load_config, parse_config
+from ppc_embedded.controller import ODOMETRY_TICKS, Cooperation
+from ppc_embedded.sim.engine import simulate
+from ppc_embedded.sim.v2v import Channel, V2VSpec
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+FRONT = Funnel(desired_gap=4.0, m_lower=3.8, m_upper=3.8, rho_inf=0.2, decay=0.1)
+LOST = Status.V2V_LOST
+
+
+def make(beta=1.0, **cooperation):
+    values = {"leader_speed": 1.0, "timeout": 0.5, "leader_distance": beta, **cooperation}
+    return VehicleController(FRONT, kp=2.0, kv=100.0, cooperation=Cooperation(**values))
+
+
+def relay_config(vehicles: int, **simulation):
+    data = copy.deepcopy(dict(load_config(CONFIG / "large_pf_relay_100hz.yaml").raw))
+    data["platoon"]["vehicles"] = vehicles
+    data["simulation"].update(simulation)
+    return parse_config(data, "relay.yaml")
+
+
+def test_received_distance_error_joins_the_gap_error_and_is_broadcast():
+    c = make(0.5)
+    c.cooperate(0.0, leader_speed=10.0, predecessor_distance=0.3)
+    c.step(0.0, 4.1, None, 10.0)
+    # no motion since the stamp: E_{i-1} as received; e_p = gap error + beta E_{i-1}
+    assert c.e_p == pytest.approx(0.1 + 0.5 * 0.3, abs=1e-12)
+    assert c.distance_error == c.e_p  # what the funnel regulates is what goes to the follower
+    assert not c.status & LOST
+
+
+def test_odometry_brings_the_received_value_to_now():
+    """E_{i-1}(t) = E_{i-1}(t_s) + integral (v_0 - v_i) - (gap(t) - gap(t_s))."""
+    c = make()
+    dt, v0, v = 0.01, 10.0, 9.0
+    gaps = [4.0 + 0.01 * k for k in range(30)]
+    for k, gap in enumerate(gaps):
+        c.cooperate(k * dt, leader_speed=v0, leader_accel=0.0)
+        if k == 20:  # a message stamped at tick 10, arriving late
+            c.cooperate(10 * dt, predecessor_distance=0.25)
+        c.step(k * dt, gap, None, v)
+    moved = (v0 - v) * (29 - 10) * dt - (gaps[29] - gaps[10])
+    assert c.distance_error == pytest.approx(gaps[29] - 4.0 + 0.25 + moved, abs=1e-9)
+
+
+def test_received_value_is_clamped_and_bad_values_are_rejected():
+    c = make(max_distance_error=0.5)
+    c.cooperate(0.0, leader_speed=5.0, predecessor_distance=3.0)
+    c.step(0.0, 4.0, None, 5.0)
+    assert c.distance_error == pytest.approx(0.5)
+    for stamp, value in ((0.0, math.inf), (math.nan, 0.1), (-1.0, 0.1)):
+        before = c.v2v_rejected
+        c.cooperate(stamp, predecessor_distance=value)
+        assert c.v2v_rejected == before + 1
+    c.step(0.01, 4.0, None, 5.0)
+    assert c.distance_error == pytest.approx(0.5)  # nothing stored by the rejected calls
+
+
+def test_stale_distance_falls_back_and_recovers():
+    c = make(fallback="hold")
+    c.cooperate(0.0, leader_speed=5.0, predecessor_distance=0.2)
+    c.step(0.0, 4.0, None, 5.0)
+    assert not c.status & LOST
+    for k in range(1, 80):  # the leader keeps talking, the predecessor falls silent
+        c.cooperate(0.01 * k, leader_speed=5.0)
+        c.step(0.01 * k, 4.0, None, 5.0)
+    assert c.status & LOST
+    assert c.e_p == 0.0 and c.distance_error == 0.0  # own gap error only, for the followers
+    c.cooperate(0.8, predecessor_distance=0.2)
+    c.step(0.8, 4.0, None, 5.0)
+    assert not c.status & LOST and c.e_p == pytest.approx(0.2)
+
+
+def test_distance_and_odometry_allocate_nothing():
+    c = make()
+    for function in (VehicleController._integrate_odometry, VehicleController._odometry_at):
+        ops = {ins.opname for ins in dis.get_instructions(function)}
+        assert not ops & {"BUILD_LIST", "BUILD_TUPLE", "BUILD_MAP", "LIST_APPEND"}, ops
+
+    def run(t0, ticks):
+        for k in range(ticks):
+            t = t0 + k * 1e-2
+            c.cooperate(t - 0.05, leader_speed=10.0, predecessor_distance=0.1 * math.sin(t))
+            c.step(t, 4.0 + 0.2 * math.sin(t), None, 9.5)
+
+    run(0.0, ODOMETRY_TICKS + 10)  # the odometry ring has wrapped
+    tracemalloc.start()
+    try:
+        run(20.0, 5000)  # the ring's entries (and its head's int) are traced objects now
+        start, _ = tracemalloc.get_traced_memory()
+        run(100.0, 5000)
+        end, _ = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert end - start <= 0, "memory grows with the ticks"
+
+
+@pytest.mark.parametrize(
+    ("change", "reason"),
+    [
+        ({"cooperative": {"leader_speed": 1.0, "leader_distance": 1.5}}, "must be <= 1"),
+        ({"cooperative": {"leader_speed": 0.0, "leader_accel": 0.0}}, "leader_speed > 0"),
+        ({"platoon": {"architecture": "bd"}}, "needs architecture: pf"),
+        ({"platoon": {"headway": 0.03}, "guards": {"max_speed": 30.0}}, "needs architecture: pf"),
+        ({"cooperative": {"leader_speed": 1.0, "max_distance_error": 0}}, "must be > 0"),
+    ],
+)
+def test_config_errors(change, reason):
+    data = copy.deepcopy(dict(load_config(CONFIG / "large_pf_relay_100hz.yaml").raw))
+    for section, values in change.items():
+        data[section] = {**data.get(section, {}), **values}
+    with pytest.raises(ConfigError, match=reason):
+        parse_config(data, "x.yaml")
+
+
+def test_accurate_integrator_is_refused():
+    with pytest.raises(ConfigError, match=r"simulation\.integrator: accurate cannot relay"):
+        simulate(relay_config(3, integrator="accurate", duration=1.0))
+
+
+def test_channel_delivers_the_predecessors_distance_error_with_its_state():
+    channel = Channel(V2VSpec(delay=0.03), 4, 0.01, np.random.default_rng(0))
+    for k in range(20):
+        _, predecessor = channel.deliver(k, 0.01 * k, np.zeros(5))
+        if k >= 3:  # sent at tick k - 3; the leader's (column 0) is always 0
+            assert predecessor[3].tolist() == [0.0] + [k - 3 + 0.1 * i for i in (1, 2, 3)]
+        channel.sent_distance(k, np.array([k + 0.1 * i for i in (1, 2, 3, 4)]))
+
+
+def test_batch_equals_vehicle_controllers_with_delay_and_loss():
+    config = relay_config(6, duration=15.0, v2v={"delay": 0.05, "loss": 0.3, "hop_delay": 0.01})
+    batch = simulate(config, backend="batch", record_hz=100)
+    vehicles = simulate(config, backend="vehicles", record_hz=100)
+    np.testing.assert_allclose(batch.positions, vehicles.positions, rtol=0, atol=1e-9)
+    assert (batch.flags == vehicles.flags).all()
+
+
+def test_relay_makes_e_ss_invariant_to_n():
+    """Without the relay the followers' equal drag biases add up in the errors to the leader
+    (E_ss ~ N^2); with it follower i regulates its own distance to the leader."""
+    e_ss = {}
+    for beta in (0.0, 1.0):
+        for n in (5, 40):
+            config = relay_config(n, duration=40.0)
+            data = copy.deepcopy(dict(config.raw))
+            data["cooperative"]["leader_distance"] = beta
+            result = simulate(parse_config(data, "x.yaml"), backend="batch", record_hz=10)
+            assert result.metrics.funnel_held.all()
+            e_ss[beta, n] = result.metrics.e_ss
+    assert e_ss[0.0, 40] / e_ss[0.0, 5] > 5
+    assert e_ss[1.0, 40] / e_ss[1.0, 5] < 1.5
