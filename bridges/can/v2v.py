@@ -88,6 +88,8 @@ class V2VLink:
         if self.distance_enabled:
             self._rx_types += (V2VDistanceRx,)
         self.received = 0  #: V2V frames accepted from the radio
+        self.distance_received = 0  #: of which V2VDistanceRx
+        self.distance_sent = 0  #: V2VDistance frames returned by tick()
         self.rejected = 0  #: frames dropped for a stamp from the future
         self.leader_age = math.inf  #: age [s] of the newest leader state at the last tick
         self.leader_hops = -1  #: radio hops it took to reach this node (-1: none yet)
@@ -121,6 +123,7 @@ class V2VLink:
         elif isinstance(frame, V2VDistanceRx):
             self._distance = frame
             self.received += 1
+            self.distance_received += 1
         return True
 
     def tick(self, t: float, speed: float | None) -> list[V2VState | V2VLeader | V2VDistance]:
@@ -177,6 +180,7 @@ class V2VLink:
             own = self.controller.distance_error
             if self.controller.engaged and math.isfinite(own) and self._previous_now < now:
                 frames.append(V2VDistance(self.vehicle, own, stamp_ms(self._previous_now)))
+                self.distance_sent += 1
             self._previous_now = now
         return frames
 

@@ -306,6 +306,73 @@ def test_node_relay_costs_a_tick_per_hop(platoon):
         assert node.v2v.leader_age == pytest.approx(0.02 + (i - 1) * dt, abs=1e-6)
 
 
+def funnels_held(s) -> np.ndarray:
+    """Per follower: every status after engagement reports a positive funnel margin and no
+    FUNNEL_VIOLATION (the controller's funnels; with leader_distance the position funnel is on
+    e_i + beta E_{i-1}, not on the gap error alone)."""
+    engaged = s["state"] == int(NodeState.ENGAGED)
+    flags = np.where(engaged, s["flags"], 0).astype(int)
+    return (np.where(engaged, s["margin"], 1.0) > 0).all(axis=0) & ~(
+        (flags & int(Status.FUNNEL_VIOLATION)) != 0
+    ).any(axis=0)
+
+
+def distance_errors(config, s) -> np.ndarray:
+    """True distance errors to the leader, ``p_0 - p_i - i d_0`` (T, N)."""
+    places = np.arange(1, config.vehicles + 1) * config.funnels[0].desired_gap
+    return s["p"][:, :1] - s["p"][:, 1:] - places
+
+
+def test_distance_error_to_the_leader_in_lock_step(platoon):
+    """cooperative.leader_distance 1.0, N = 8 at 100 Hz for 20 s, 50 ms V2V delay and 10 %
+    loss: every follower holds its funnels, the gaps stay in (Delta_col, Delta_con), distance
+    frames went both ways at every node, each controller's E_i is the true distance error to
+    the leader (to 3 mm) and the tail's is no larger than follower 1's: the errors do not add
+    up (measured: 13.5 vs 14.3 mm; with leader_distance 0, 106 vs 14.2 mm)."""
+    config = distance_config(8)
+    p = platoon("", config=config, v2v=V2VSpec(delay=0.05, loss=0.1))
+    ticks = 20 * 100
+    p.run(20.0)
+    s = p.states()
+    assert_gaps_within(config, s["gap"])
+    assert (s["state"][-1] == int(NodeState.ENGAGED)).all()
+    assert funnels_held(s).all(), f"funnel lost: followers {np.flatnonzero(~funnels_held(s)) + 1}"
+    assert not v2v_lost(s, 1.0).any()
+    for node in p.nodes.values():
+        link = node.v2v
+        assert link.rejected == 0 and node.codec.rejected == 0
+        assert 0.8 * ticks < link.distance_received < 0.95 * ticks  # 10 % lost
+        assert link.distance_sent >= ticks - 2  # every tick once engaged
+    true = distance_errors(config, s)
+    own = [node.controller.distance_error for node in p.nodes.values()]
+    assert own == pytest.approx(true[-1], abs=3e-3)
+    steady = np.abs(true[s["t"] > 10.0]).max(axis=0)
+    assert steady[-1] < 1.2 * steady[0], f"errors add up along the string: {steady}"
+
+
+def test_distance_error_lost_mid_run_falls_back_and_recovers(platoon):
+    """leader_distance 1.0, N = 8; V2V lost from 3 s to 5 s (distance frames with it): every
+    follower reports V2V_LOST once the information is older than the 0.5 s timeout, the gaps
+    stay in (Delta_col, Delta_con), distance frames flow again after the cut, the flag clears
+    and each E_i is again the true distance error to the leader."""
+    config = distance_config(8)
+    p = platoon("", config=config, v2v=V2VSpec(lost_after=3.0, restored_at=5.0))
+    received = []
+    for seconds in (3.0, 2.0, 3.0):  # before, during and after the cut
+        p.run(seconds)
+        received.append(np.array([node.v2v.distance_received for node in p.nodes.values()]))
+    s = p.states()
+    assert_gaps_within(config, s["gap"])
+    assert not v2v_lost(s, 1.0, 3.0).any()
+    assert v2v_lost(s, 3.6, 5.0).all(axis=0).all()
+    assert not v2v_lost(s, 5.2).any()
+    before, during, after = received
+    assert (before > 290).all() and (during == before).all() and (after - during == 300).all()
+    own = [node.controller.distance_error for node in p.nodes.values()]
+    assert own == pytest.approx(distance_errors(config, s)[-1], abs=3e-3)
+    assert all(node.v2v.rejected == 0 and node.codec.rejected == 0 for node in p.nodes.values())
+
+
 LARGE = "large_pf_100hz.yaml"
 
 
