@@ -1,4 +1,5 @@
-"""The MAVLink node's pure parts: options, the input rates a config needs, its CSV rows."""
+"""The MAVLink node's pure parts: options, the input rates a config needs, its CSV rows, and
+its V2V distance relay against a recording controller (no plant, nothing sent on a socket)."""
 
 from __future__ import annotations
 
@@ -6,11 +7,22 @@ import math
 from pathlib import Path
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 import bridges.mavlink  # noqa: F401  (MAVLink 2 before pymavlink loads)
-from bridges.mavlink.node import STATES, NodeOptions, NodeRunCsv, TickRecord, required_input_rates
-from ppc_embedded import load_config
+from bridges.mavlink import node as node_module
+from bridges.mavlink.node import (
+    STATES,
+    MavlinkNode,
+    NodeOptions,
+    NodeRunCsv,
+    TickRecord,
+    required_input_rates,
+)
+from bridges.mavlink.protocol import GUIDED, distance_message
+from ppc_embedded import PlatoonConfig, Status, load_config
 from ppc_embedded.config import ConfigError
+from ppc_embedded.controller import Cooperation
 from ppc_embedded.sim.runfile import read_run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -66,3 +78,158 @@ def test_node_csv_rows_in_the_run_file_layout(tmp_path):
     assert row["margin"][1] == 0.4
     assert math.isnan(row["p"][0]) and row["flags"][0] == -1  # unknown to node 2
     assert math.isnan(run["p"][0][2])  # no position yet at the first tick
+
+
+# --- the V2V distance relay (cooperative.leader_distance) ----------------------------------------
+LEADER, PREDECESSOR, OWN = 5, 1, 2  # system ids: the plant's leader, rover 1, rover 2 (node 2's)
+
+
+class RecordingController:
+    """Stands in for the VehicleController: records ``cooperate``, steps to a fixed output.
+
+    (The real controller refuses ``leader_distance`` in kinematic mode, the node's only mode.)
+    """
+
+    def __init__(self, leader_distance: float) -> None:
+        self.cooperation = Cooperation(leader_speed=1.0, leader_distance=leader_distance)
+        self.rear = None  # PF
+        self.calls: list[tuple[float, dict]] = []
+        self.distance_error = 0.25
+        self.flags = 0
+        self.funnel_margin = 0.5
+
+    def cooperate(self, stamp: float, **values: float) -> None:
+        self.calls.append((stamp, values))
+
+    def step(self, t, front, rear, speed) -> float:
+        return 0.1
+
+    def reset(self) -> None:
+        self.calls.clear()
+
+    def distances(self) -> list[tuple[float, float]]:
+        return [
+            (t, v["predecessor_distance"]) for t, v in self.calls if "predecessor_distance" in v
+        ]
+
+
+@pytest.fixture
+def relay_node(monkeypatch):
+    """``make(leader_distance, **options)``: node 2 (lock-step) with a RecordingController; what
+    it sends is recorded in ``node.sent``. Its link is closed at teardown."""
+    nodes = []
+    config = ROBOTS.replace("cooperative", leader_speed=1.0)
+
+    def make(leader_distance: float = 1.0, **options) -> MavlinkNode:
+        controller = RecordingController(leader_distance)
+        monkeypatch.setattr(PlatoonConfig, "controller", lambda self, i, **kw: controller)
+        options = {
+            "clock": "lockstep",
+            "v2v_broadcast": True,
+            "v2v_leader": LEADER,
+            "v2v_predecessor": PREDECESSOR,
+            **options,
+        }
+        node = MavlinkNode(config, NodeOptions(vehicle=2, url="udpout:127.0.0.1:9", **options))
+        nodes.append(node)
+        node.sent = []
+        node.link.send = node.sent.append
+        return node
+
+    yield make
+    for node in nodes:
+        node.close()
+
+
+def received(src: int, msg):
+    """``msg`` as the node's link hands it over: packed by system ``src`` and parsed."""
+    data = msg.pack(mavlink.MAVLink(None, src, mavlink.MAV_COMP_ID_ONBOARD_COMPUTER))
+    return mavlink.MAVLink(None).parse_char(data)
+
+
+def debug_vect(src: int, name: str, x: float, stamp_us: int = 1_500_000):
+    return received(src, mavlink.MAVLink_debug_vect_message(name.encode(), stamp_us, x, 0, 0))
+
+
+def test_node_feeds_the_predecessor_distance(relay_node):
+    node = relay_node()
+    assert node.relays_distance
+    node._handle(received(PREDECESSOR, distance_message(1_500_000, -0.125)))
+    assert node.controller.distances() == [(1.5, -0.125)]  # lock-step: the stamp is plant time
+    node._handle(debug_vect(LEADER, "PPC_DIST", 0.0))  # not this node's predecessor
+    node._handle(debug_vect(OWN, "PPC_DIST", 0.0))  # its own autopilot's
+    node._handle(debug_vect(PREDECESSOR, "OTHER", 0.3))  # another debug vector
+    assert node.controller.distances() == [(1.5, -0.125)] and node.v2v_distances == 1
+    for bad in (math.inf, math.nan):  # to the controller, which rejects (inf) or ignores them
+        node._handle(debug_vect(PREDECESSOR, "PPC_DIST", bad, stamp_us=1_600_000))
+    assert [d for _, d in node.controller.distances()[1:]] == [
+        math.inf,
+        pytest.approx(math.nan, nan_ok=True),
+    ]
+    assert node.v2v_distances == 1  # ... and are not kept for a re-feed
+    node.controller.reset()
+    node._cooperate()  # after the controller's reset at engagement: the stored value again
+    assert node.controller.distances() == [(1.5, -0.125)]
+
+
+def test_follower_one_takes_the_leaders_distance(relay_node):
+    node = relay_node(v2v_predecessor=LEADER)
+    node._handle(received(LEADER, distance_message(2_000_000, 0.0)))
+    assert node.controller.distances() == [(2.0, 0.0)]
+
+
+def test_node_reads_no_distance_without_leader_distance(relay_node):
+    node = relay_node(leader_distance=0.0)
+    assert not node.relays_distance
+    node._handle(received(PREDECESSOR, distance_message(1_500_000, -0.125)))
+    node._cooperate()
+    assert node.controller.distances() == [] and node.v2v_distances == 0
+
+
+def test_realtime_distance_stamp_in_the_node_clock(relay_node, monkeypatch):
+    node = relay_node(clock="realtime")
+    monkeypatch.setattr(node_module.time, "time", lambda: 1000.0)  # the sender's Unix clock
+    node._handle(received(PREDECESSOR, distance_message(999_800_000, 0.05)))  # sent 0.2 s ago
+    [(stamp, value)] = node.controller.distances()
+    assert stamp == pytest.approx(node.driver.now() - 0.2) and value == pytest.approx(0.05)
+
+
+def active_tick(node: MavlinkNode, t: float = 0.02) -> list:
+    """One tick of an engaged node (armed in GUIDED, inputs fresh); the messages it sent."""
+    node.target_system, node.autopilot_type, node.custom_mode = OWN, 3, GUIDED
+    node.armed, node.last_heartbeat, node.engaged_at = True, 0.0, 0.0
+    node.inputs.update("front", 0.2, t)
+    node.inputs.update("speed", 0.3, t)
+    node.position = 1.0
+    node.sent.clear()
+    node._tick(1, t)
+    return node.sent
+
+
+def test_node_sends_its_distance_after_the_step(relay_node):
+    node = relay_node()
+    sent = active_tick(node)
+    kinds = [m.get_type() for m in sent]
+    assert kinds == ["SET_POSITION_TARGET_LOCAL_NED", "LOCAL_POSITION_NED_COV", "DEBUG_VECT"]
+    state, distance = sent[1], received(OWN, sent[2])
+    assert distance.name == "PPC_DIST" and distance.x == 0.25
+    assert distance.time_usec == state.time_usec == 20_000  # valid at the tick, as the state
+
+
+@pytest.mark.parametrize(
+    ("leader_distance", "options", "flags", "value"),
+    [
+        (0.0, {}, 0, 0.25),  # not configured: nothing new on the wire
+        (1.0, {"v2v_broadcast": False}, 0, 0.25),  # not broadcasting
+        (1.0, {}, Status.INPUT_TIMEOUT, 0.25),  # the step gave its safe command: no law ran
+        (1.0, {}, 0, math.nan),  # nothing finite to send
+    ],
+)
+def test_node_sends_no_distance_unless_enabled_and_computed(
+    relay_node, leader_distance, options, flags, value
+):
+    node = relay_node(leader_distance, **options)
+    node.controller.flags, node.controller.distance_error = flags, value
+    kinds = [m.get_type() for m in active_tick(node)]
+    assert "DEBUG_VECT" not in kinds and "SET_POSITION_TARGET_LOCAL_NED" in kinds
+    assert ("LOCAL_POSITION_NED_COV" in kinds) == options.get("v2v_broadcast", True)

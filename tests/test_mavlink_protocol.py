@@ -167,6 +167,48 @@ def test_v2v_message_roundtrip(stamp_us, position, speed, accel):
     assert math.isnan(msg.covariance[0])  # "unknown covariance"
 
 
+# --- V2V distance error (DEBUG_VECT "PPC_DIST") ---------------------------------------------------
+@given(st.integers(0, 2**63 - 1), st.floats(allow_nan=False, allow_infinity=False, width=32))
+def test_distance_message_roundtrip(stamp_us, distance):
+    msg = _roundtrip(p.distance_message(stamp_us, distance))
+    assert msg.get_type() == p.DISTANCE_MESSAGE == "DEBUG_VECT" and msg.time_usec == stamp_us
+    assert p.received_distance(msg) == distance  # float32 values survive exactly
+    assert math.isnan(msg.y) and math.isnan(msg.z)
+
+
+@given(st.floats(-1.0, 1.0, allow_nan=False))
+def test_distance_message_rounds_to_float32(distance):
+    received = p.received_distance(_roundtrip(p.distance_message(0, distance)))
+    assert received == pytest.approx(distance, rel=1e-7, abs=1e-12)
+
+
+def test_distance_message_is_a_broadcast_with_the_state_stamp():
+    assert "target_system" not in mavlink.MAVLink_debug_vect_message.fieldnames  # routed to all
+    assert _roundtrip(p.distance_message(-5, 0.1)).time_usec == 0  # clamped as v2v_message is
+    assert _roundtrip(p.v2v_message(-5, 0.0, 0.0, 0.0)).time_usec == 0
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e39])
+def test_distance_message_refuses_what_it_cannot_carry(bad):
+    with pytest.raises(ValueError, match="distance error"):
+        p.distance_message(0, bad)
+
+
+@given(
+    st.text(st.characters(min_codepoint=32, max_codepoint=126), min_size=1, max_size=10),
+    st.floats(width=32),
+)
+def test_received_distance_only_from_its_name(name, x):
+    msg = _roundtrip(mavlink.MAVLink_debug_vect_message(name.encode(), 1, x, 0.0, 0.0))
+    value = p.received_distance(msg)
+    if name != p.DISTANCE_NAME:
+        assert value is None  # someone else's debug vector
+    elif math.isnan(x):
+        assert math.isnan(value)  # passed on: the controller decides (NaN: nothing given)
+    else:
+        assert value == x
+
+
 def test_parse_orientation():
     assert p.parse_orientation("YAW_180") == 4
     assert p.parse_orientation("pitch_180") == 12

@@ -36,6 +36,11 @@ autopilots' routing carries it to the platoon), and it feeds the states of the s
 ``v2v_leader`` and ``v2v_predecessor`` into ``VehicleController.cooperate``. The leader's state
 reaches follower i through the routers with the leader's own source ids (no re-encoding by the
 followers in between). Time base: lock-step plant time, else Unix time (synchronised clocks).
+With ``cooperative.leader_distance`` > 0 the node also sends, each tick after the step, the
+controller's ``distance_error`` (valid at the tick, when the step computed it and it is finite)
+as ``DEBUG_VECT`` "PPC_DIST" with the state's stamp, and feeds the ``v2v_predecessor`` system's
+one (follower 1: the leader's 0) as ``cooperate(stamp, predecessor_distance=...)``; without it
+no DEBUG_VECT is sent or read.
 """
 
 from __future__ import annotations
@@ -55,11 +60,13 @@ from bridges.mavlink.background import Background
 from bridges.mavlink.link import Link
 from bridges.mavlink.protocol import (
     BODY_FRAMES,
+    DISTANCE_MESSAGE,
     HOLD,
     PX4_HOLD,
     V2V_MESSAGE,
     add_signing_arguments,
     check_lockstep_rate,
+    distance_message,
     forward_speed,
     is_guided,
     mode_name,
@@ -67,6 +74,7 @@ from bridges.mavlink.protocol import (
     parse_mode,
     parse_orientation,
     range_m,
+    received_distance,
     set_mode_params,
     setpoint_message,
     signing_key_from,
@@ -113,6 +121,7 @@ INTERVAL_LADDER_MS = (10, 20, 25, 40, 50, 100, 200, 250, 500, 1000)
 INPUT_RATE_TOLERANCE = 0.9  # engage only if inputs arrive at >= 90% of the rate needed
 RATE_WINDOW = 11  # arrivals per input over which the rate is measured
 ACCEL_FILTER = 0.1  # s: low-pass of the own acceleration estimate sent over V2V
+_NO_STEP = Status.INPUT_TIMEOUT | Status.NOT_ENGAGED  # the step's safe command: no law ran
 _REFUSALS = {
     mavlink.MAV_RESULT_DENIED,
     mavlink.MAV_RESULT_FAILED,
@@ -286,6 +295,11 @@ class MavlinkNode(Background):
         self._last_speed: tuple[float, float] | None = None  # (stamp, speed)
         self.v2v_received = 0  #: V2V states handed to the controller
         self._v2v_last: dict[str, tuple[float, float, float]] = {}  # role: (stamp, v, a)
+        cooperation = self.controller.cooperation
+        #: relay the distance error to the leader (``Cooperation.leader_distance`` > 0)
+        self.relays_distance = cooperation is not None and cooperation.needs_distance
+        self.v2v_distances = 0  #: predecessor distance errors handed to the controller
+        self._distance_last: tuple[float, float] | None = None  # (stamp, distance error)
         self.link = Link(
             options.url,
             source_system=options.source_system,
@@ -337,6 +351,10 @@ class MavlinkNode(Background):
         if kind == V2V_MESSAGE:
             if src != self.target_system:  # the autopilot's own one is not V2V
                 self._v2v(msg, src)
+            return
+        if kind == DISTANCE_MESSAGE:
+            if self.relays_distance and src == self.options.v2v_predecessor:
+                self._v2v_distance(msg)
             return
         if src != self.target_system:
             return  # another system (GCS, other rovers on a shared link)
@@ -394,16 +412,31 @@ class MavlinkNode(Background):
         leader, predecessor = src == o.v2v_leader, src == o.v2v_predecessor
         if not (leader or predecessor):
             return
-        sent = msg.time_usec / 1e6
-        now = self._now()
-        # the same time base as step's t: lock-step shares plant time; real time converts the
-        # sender's Unix stamp to our clock (needs the vehicles' clocks synchronised, e.g. NTP)
-        stamp = sent if o.clock == "lockstep" else now - (time.time() - sent)
+        stamp = self._received_stamp(msg.time_usec)
         for role, applies in (("leader", leader), ("predecessor", predecessor)):
             if applies:
                 self._v2v_last[role] = (stamp, msg.vx, msg.ax)
         self._cooperate(leader, predecessor)
         self.v2v_received += 1
+
+    def _received_stamp(self, time_usec: int) -> float:
+        """A V2V ``time_usec`` in the time base of step's t: lock-step shares plant time; real
+        time converts the sender's Unix stamp to our clock (needs the vehicles' clocks
+        synchronised, e.g. NTP)."""
+        sent = time_usec / 1e6
+        return sent if self.options.clock == "lockstep" else self._now() - (time.time() - sent)
+
+    def _v2v_distance(self, msg: mavlink.MAVLink_debug_vect_message) -> None:
+        """The predecessor's distance error to the leader into ``cooperate`` (another debug
+        vector is ignored; a non-finite value goes to the controller, which rejects it)."""
+        distance = received_distance(msg)
+        if distance is None:
+            return
+        stamp = self._received_stamp(msg.time_usec)
+        self.controller.cooperate(stamp, predecessor_distance=distance)
+        if math.isfinite(distance):
+            self._distance_last = (stamp, distance)
+            self.v2v_distances += 1
 
     def _cooperate(self, leader: bool = True, predecessor: bool = True) -> None:
         """Hand the latest V2V states to the controller (again after a reset: they are still
@@ -417,6 +450,9 @@ class MavlinkNode(Background):
                     self.controller.cooperate(
                         stamp, predecessor_speed=speed, predecessor_accel=accel
                     )
+        if predecessor and self._distance_last is not None:
+            stamp, distance = self._distance_last
+            self.controller.cooperate(stamp, predecessor_distance=distance)
 
     def input_rate(self, name: str) -> float:
         """Measured arrival rate [Hz] of an input over its last RATE_WINDOW messages (0: < 2)."""
@@ -659,10 +695,8 @@ class MavlinkNode(Background):
         self._transition(state, t)
         if self.target_system is not None:
             self._send_setpoint(t, command)
-            if self.options.v2v_broadcast and speed is not None and self.position is not None:
-                accel = math.nan if self.accel is None else self.accel
-                stamp_us = round(self._v2v_stamp(t) * 1e6)
-                self.link.send(v2v_message(stamp_us, self.position, speed, accel))
+            if self.options.v2v_broadcast:
+                self._broadcast(t, speed, stepped=state == "active" and not flags & _NO_STEP)
         self.last_command = command
         if self.on_tick is not None:
             self.on_tick(
@@ -670,6 +704,16 @@ class MavlinkNode(Background):
             )
         if self.service is not None:
             self.service.tick(self.driver.lateness)
+
+    def _broadcast(self, t: float, speed: float | None, *, stepped: bool) -> None:
+        """This tick's V2V: the state, and the distance error if this tick's step computed it."""
+        stamp_us = round(self._v2v_stamp(t) * 1e6)
+        if speed is not None and self.position is not None:
+            accel = math.nan if self.accel is None else self.accel
+            self.link.send(v2v_message(stamp_us, self.position, speed, accel))
+        distance = self.controller.distance_error
+        if self.relays_distance and stepped and math.isfinite(distance):
+            self.link.send(distance_message(stamp_us, distance))
 
     def _state(self, t: float) -> str:
         if self.target_system is None or self.custom_mode is None:

@@ -14,7 +14,9 @@ grants (the stock 1 Hz until then), keeping each stream's phase.
 With ``v2v`` it also plays the platoon's shared radio: a node's V2V state
 (``protocol.V2V_MESSAGE``) is routed unchanged to every other rover's link, as ArduPilot's
 MAVLink routing forwards a broadcast, and the leader's own state is broadcast every step from
-system id ``sysid_base + N``. ``--csv`` writes the true states in the run-file layout.
+system id ``sysid_base + N``. With ``cooperative.leader_distance`` > 0 the nodes' distance errors
+(``protocol.DISTANCE_MESSAGE``) are routed the same way and the leader broadcasts its own, 0,
+beside its state (same stamp). ``--csv`` writes the true states in the run-file layout.
 
 Clocks:
 
@@ -47,10 +49,12 @@ from bridges.mavlink.autopilot import Px4Autopilot, RoverAutopilot, RoverParams
 from bridges.mavlink.background import Background
 from bridges.mavlink.link import Link, wait_any
 from bridges.mavlink.protocol import (
+    DISTANCE_MESSAGE,
     UNKNOWN_DISTANCE,
     V2V_MESSAGE,
     add_signing_arguments,
     check_lockstep_rate,
+    distance_message,
     parse_orientation,
     signing_key_from,
     v2v_message,
@@ -153,6 +157,9 @@ class MavlinkRoverPlant(Background):
             signing.secret_key, signing.sign_outgoing, signing.link_id = signing_key, True, 0
             signing.timestamp = int((time.time() - 1420070400) * 100000)  # MAVLink 2 epoch
         self.v2v_forwarded = 0  #: V2V frames routed between rovers
+        cooperation = config.cooperation
+        #: the leader also broadcasts its distance error to itself, 0 (leader_distance > 0)
+        self.leader_distance = v2v and cooperation is not None and cooperation.needs_distance
         self.rear_orientation = rear_orientation
         self.plant, self.front_sensor = build_plant(config, spec, seed)
         self.leader = _HeldLeader(self.plant.leader)
@@ -218,7 +225,7 @@ class MavlinkRoverPlant(Background):
                 if t < rover.down_until:
                     continue
                 rover.attached = True
-                if self.v2v and msg.get_type() == V2V_MESSAGE:
+                if self.v2v and msg.get_type() in (V2V_MESSAGE, DISTANCE_MESSAGE):
                     self._route(rover, msg.get_msgbuf())
                     continue
                 for reply in rover.autopilot.handle(msg, t):
@@ -252,8 +259,11 @@ class MavlinkRoverPlant(Background):
             speed = float(self.plant.v[0])
             accel = (speed - self.leader.speed(t - self.dt)) / self.dt if t > 0 else 0.0
             stamp = t if lockstep else time.time()  # lock-step: plant time; else Unix time
-            state = v2v_message(round(stamp * 1e6), float(self.plant.p[0]), speed, accel)
+            stamp_us = round(stamp * 1e6)
+            state = v2v_message(stamp_us, float(self.plant.p[0]), speed, accel)
             self._route(None, state.pack(self._leader_mav))
+            if self.leader_distance:
+                self._route(None, distance_message(stamp_us, 0.0).pack(self._leader_mav))
         for rover in self.rovers:
             if t < rover.down_until:
                 continue

@@ -2,8 +2,9 @@
 
 Decoding: ``DISTANCE_SENSOR`` to a gap in metres (NaN when invalid), ``LOCAL_POSITION_NED`` and
 ``ATTITUDE.yaw`` to the signed forward speed, a ``HEARTBEAT`` to "is the vehicle in GUIDED /
-OFFBOARD". Encoding: the kinematic command v_d of eq. (v_d_predecessor_f) as a body-frame,
-velocity-only ``SET_POSITION_TARGET_LOCAL_NED``, and the type_mask rules ArduPilot Rover needs.
+OFFBOARD", a V2V distance error (``DEBUG_VECT`` "PPC_DIST"). Encoding: the kinematic command v_d
+of eq. (v_d_predecessor_f) as a body-frame, velocity-only ``SET_POSITION_TARGET_LOCAL_NED``, the
+type_mask rules ArduPilot Rover needs, and the V2V broadcasts (state, distance error).
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from ppc_embedded.config import ConfigError
 
 __all__ = [
+    "DISTANCE_MESSAGE",
+    "DISTANCE_NAME",
     "GUIDED",
     "HOLD",
     "PX4_HOLD",
@@ -30,6 +33,7 @@ __all__ = [
     "add_signing_arguments",
     "check_lockstep_rate",
     "decode_type_mask",
+    "distance_message",
     "forward_speed",
     "is_guided",
     "load_signing_key",
@@ -39,6 +43,7 @@ __all__ = [
     "parse_orientation",
     "px4_custom_mode",
     "range_m",
+    "received_distance",
     "set_mode_params",
     "setpoint_message",
     "signing_key_from",
@@ -197,6 +202,32 @@ def v2v_message(
         0.0,
         _NO_COVARIANCE,
     )
+
+
+DISTANCE_MESSAGE = "DEBUG_VECT"  # the distance-error broadcast of the V2V link ...
+DISTANCE_NAME = "PPC_DIST"  # ... told from other debug vectors by its name
+FLOAT32_MAX = 3.4028234663852886e38
+
+
+def distance_message(stamp_us: int, distance: float) -> mavlink.MAVLink_debug_vect_message:
+    """A vehicle's distance error to the leader for V2V (``Cooperation.leader_distance``):
+    ``DEBUG_VECT`` (id 250) named :data:`DISTANCE_NAME` with x the distance error [m], y = z =
+    NaN (unused), and ``time_usec`` the time it is valid at, in the time base of
+    :func:`v2v_message`. A broadcast (no target) like the state, so routers forward it alike.
+    ValueError unless ``distance`` is finite and fits the float32 field."""
+    if not (math.isfinite(distance) and abs(distance) <= FLOAT32_MAX):
+        raise ValueError(f"distance error must be a finite float32, got {distance!r}")
+    return mavlink.MAVLink_debug_vect_message(
+        DISTANCE_NAME.encode("ascii"), max(0, int(stamp_us)), distance, math.nan, math.nan
+    )
+
+
+def received_distance(msg: mavlink.MAVLink_debug_vect_message) -> float | None:
+    """The distance error a ``DEBUG_VECT`` carries [m]: None when it is another debug vector
+    (another name), else x as received (the controller rejects a non-finite one)."""
+    if msg.name != DISTANCE_NAME:
+        return None
+    return msg.x
 
 
 def range_m(current_cm: int, min_cm: int, max_cm: int, signal_quality: int = 0) -> float:

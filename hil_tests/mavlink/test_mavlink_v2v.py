@@ -13,8 +13,12 @@ from ppc_embedded import Status
 COOPERATIVE = {"predecessor_speed": 1.0, "timeout": 0.5, "fallback": "range_rate"}
 
 
-def v2v_platoon(hil_config, platoon_factory, key: bytes | None = None) -> Platoon:
-    config = hil_config.replace("cooperative", **COOPERATIVE)
+def v2v_platoon(
+    hil_config, platoon_factory, key: bytes | None = None, cooperative: dict = COOPERATIVE
+) -> Platoon:
+    """Nodes broadcasting their state, each fed its leader's and predecessor's (``cooperative``:
+    the keys of the config's ``cooperative:`` section)."""
+    config = hil_config.replace("cooperative", **cooperative)
     leader_sysid = 1 + config.vehicles  # the plant's: sysid_base + N
 
     def options(i: int) -> dict:
