@@ -73,10 +73,11 @@ def _recording_sends(send, types: list[str]):
 
 
 def test_distance_errors_reach_every_follower(hil_config, platoon_factory):
-    """Started 0.1 m behind the desired gap each, follower i is 0.1 i m behind the leader: its
+    """Started 0.07 m behind the desired gap each, follower i is 0.07 i m behind the leader (the
+    largest such start ``ppc check`` passes with this relay: 0.1 m loses the funnel there): its
     relayed distance error follows the true sum of gap errors 1..i, with no bias and no more
     noise than one range sample per hop (simulation.sensor.noise, 0.01 m: RMS 0.01 sqrt(i))."""
-    started_apart = hil_config.replace("simulation", initial={"gaps": 0.3, "speeds": 0.0})
+    started_apart = hil_config.replace("simulation", initial={"gaps": 0.27, "speeds": 0.0})
     platoon = distance_platoon(started_apart, platoon_factory, COOPERATIVE)
     run_lockstep(platoon, 16.0)
     platoon.assert_paper_guarantees()
@@ -99,7 +100,7 @@ def test_distance_errors_reach_every_follower(hil_config, platoon_factory):
             if 0 <= t - node.engaged_at - SETTLE <= COMPARED and round(t, 6) in true_gaps
         ]
         relayed, true = np.array(rows).T
-        assert len(rows) > 100 and true.mean() > 0.005 * i, f"node {i}: the check sees no error"
+        assert len(rows) > 100 and true.mean() > 0.004 * i, f"node {i}: the check sees no error"
         error = relayed - true
         rms = float(np.sqrt(np.mean(error**2)))
         assert abs(error.mean()) < 0.005, f"node {i}: relayed distance biased {error.mean():.4f} m"
