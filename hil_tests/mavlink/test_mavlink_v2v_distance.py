@@ -73,8 +73,8 @@ def _recording_sends(send, types: list[str]):
 
 
 def test_distance_errors_reach_every_follower(hil_config, platoon_factory):
-    """Started 0.07 m behind the desired gap each, follower i is 0.07 i m behind the leader (the
-    largest such start ``ppc check`` passes with this relay: 0.1 m loses the funnel there): its
+    """Started 0.07 m behind the desired gap each, follower i is 0.07 i m behind the leader (a
+    start ``ppc check`` passes with this relay; 0.1 m loses the funnel in simulation): its
     relayed distance error follows the true sum of gap errors 1..i, with no bias and no more
     noise than one range sample per hop (simulation.sensor.noise, 0.01 m: RMS 0.01 sqrt(i))."""
     started_apart = hil_config.replace("simulation", initial={"gaps": 0.27, "speeds": 0.0})
