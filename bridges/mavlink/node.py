@@ -915,7 +915,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--v2v-broadcast",
         action="store_true",
-        help="send this vehicle's state (LOCAL_POSITION_NED_COV) every tick, for the others",
+        help="send this vehicle's state (LOCAL_POSITION_NED_COV) every tick, for the others "
+        "(with cooperative.leader_distance also its distance error, DEBUG_VECT PPC_DIST)",
     )
     parser.add_argument("--v2v-leader", type=int, help="system id of the leader's V2V state")
     parser.add_argument(

@@ -479,8 +479,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--v2v",
         action="store_true",
-        help="route V2V states between the rovers and broadcast the leader's (system id "
-        "SYSID_BASE + N)",
+        help="route V2V messages between the rovers and broadcast the leader's state (system id "
+        "SYSID_BASE + N; with cooperative.leader_distance also its distance error, 0)",
     )
     add_signing_arguments(parser)
     parser.add_argument("--csv", help="write the true states in the run-file layout (ppc plot)")
