@@ -2,7 +2,8 @@
 
 Also PF with the cooperative (V2V) feed-forward of ``config/large_pf_100hz.yaml``: ``step``
 with fresh V2V information, ``step`` in the degraded mode (V2V lost), and one ``cooperate``
-call (a V2V message stored).
+call (a V2V message stored); and ``config/large_pf_relay_100hz.yaml`` (the relayed distance
+error to the leader as well: its odometry runs every tick).
 
 Reports, measured in the same run: an empty method call and a bare law (the same law
 functions with no guards, no introspection) for reference, and allocations per tick
@@ -26,6 +27,7 @@ from ppc_embedded.law import funnel_term, performance
 
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "paper_bd.yaml"
 LARGE = Path(__file__).resolve().parents[1] / "config" / "large_pf_100hz.yaml"
+RELAY = LARGE.with_name("large_pf_relay_100hz.yaml")
 
 
 class Empty:
@@ -97,17 +99,19 @@ def main() -> None:
                 f"{ns / bare:6.2f}  {leak:10.3f}"
             )
     large = load_config(LARGE)
-    for mode in ("dynamic", "kinematic"):
-        config = large.replace(mode=mode)
-        fresh = config.controller(1)
-        fresh.cooperate(1.0, 10.0, 0.5, 10.0, 0.5)  # the timed ticks are at t = 1: age 0
-        lost = config.controller(1)  # never received: the degraded mode
-        for name, controller in (("V2V fresh", fresh), ("V2V lost", lost)):
-            ns, fastest = step_ns(controller.step, args.repeat, args.number)
-            print(
-                f"PF {mode:9s} {name:9s}  {ns:9.0f}  {fastest:6.0f}  {ns / empty:6.1f}  "
-                f"{ns / bare:6.2f}"
-            )
+    for path in (LARGE, RELAY):
+        for mode in ("dynamic", "kinematic"):
+            config = load_config(path).replace(mode=mode)
+            fresh = config.controller(1)
+            # the timed ticks are at t = 1: age 0
+            fresh.cooperate(1.0, 10.0, 0.5, 10.0, 0.5, predecessor_distance=0.1)
+            lost = config.controller(1)  # never received: the degraded mode
+            for name, controller in (("V2V fresh", fresh), ("V2V lost", lost)):
+                ns, fastest = step_ns(controller.step, args.repeat, args.number)
+                print(
+                    f"PF {mode:9s} {name:9s}  {ns:9.0f}  {fastest:6.0f}  {ns / empty:6.1f}  "
+                    f"{ns / bare:6.2f}  {path.stem}"
+                )
     message = large.controller(1).cooperate
     times = timeit.repeat(
         lambda: message(1.0, 10.0, 0.5, 10.0, 0.5), number=args.number, repeat=args.repeat

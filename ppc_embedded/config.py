@@ -74,7 +74,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "fallback_filter": 1.0,  # s, low-pass of the fallback's predecessor speed estimate
         "max_accel": 20.0,  # m/s^2: larger received |a| is rejected (counts 0)
         "leader_distance": 0.0,  # weight of the predecessor's distance error to the leader, [0, 1]
-        "max_distance_error": 1.0,  # m: a received distance error is clamped to +-this
+        "max_distance_error": 1.0,  # m: the funnel takes up at most this of the received error
     },
 }
 OPTIONAL_SECTIONS = (
@@ -430,14 +430,14 @@ class _Parser:
         for key in ("leader_speed", "predecessor_speed", "leader_distance"):
             if out[key] > 1:
                 raise self.error(f"cooperative.{key}", f"must be <= 1, got {out[key]:g}")
+        headway, architecture, _ = spacing
         if out["leader_distance"] and not (
-            spacing == (0.0, "pf", "dynamic") and out["leader_speed"] > 0
+            headway == 0.0 and architecture == "pf" and out["leader_speed"] > 0
         ):
             raise self.error(
                 "cooperative.leader_distance",
-                "needs architecture: pf, mode: dynamic (the own speed), platoon.headway: 0 and "
-                "cooperative.leader_speed > 0 (the leader's speed brings the received error to "
-                "now)",
+                "needs architecture: pf, platoon.headway: 0 and cooperative.leader_speed > 0 "
+                "(the leader's speed brings the received error to now)",
             )
         return self.build(Cooperation, "cooperative", out)
 

@@ -201,9 +201,12 @@ class Cooperation:
     constant-spacing platoons with leader information). The received value is brought to now
     with the vehicle's own odometry, ``E_{i-1}(t) = E_{i-1}(t_s) + W_i(t) - W_i(t_s)`` with
     ``W_i = integral(v_0 - v_i) dt - gap_i`` (its front gap and speed, the leader's speed), so
-    the message's age does not enter the gap loop. A distance error older than ``timeout`` is
-    lost (fallback; the vehicle then broadcasts its own gap error alone, so its followers
-    regulate their distance to it); a received one is clamped to ``+-max_distance_error``.
+    the message's age does not enter the gap loop. In the funnel ``E_{i-1}`` is clamped to
+    ``+-max_distance_error`` (so a vehicle takes up at most that much of an upstream error; the
+    rest passes on in its broadcast). A distance error older than ``timeout`` is lost: the
+    fallback, and the vehicle broadcasts its own gap error alone (its followers regulate their
+    distance to it). While degraded (``hold``: also while the wide funnel stays after V2V
+    returns) the funnel sees the gap error alone; the term re-enters with the nominal funnels.
     """
 
     leader_speed: float = 0.0
@@ -503,9 +506,8 @@ class VehicleController:
         self._w_distance = co.leader_distance
         self._max_distance_error = co.max_distance_error
         _require(
-            co.leader_distance == 0.0
-            or (architecture == "pf" and mode == "dynamic" and front.headway == 0.0),
-            "cooperation.leader_distance needs architecture 'pf', mode 'dynamic' and no headway",
+            co.leader_distance == 0.0 or (architecture == "pf" and front.headway == 0.0),
+            "cooperation.leader_distance needs architecture 'pf' and no headway",
         )
         self._odometry_t = [-_INF] * ODOMETRY_TICKS
         self._odometry_w = [0.0] * ODOMETRY_TICKS
@@ -579,9 +581,9 @@ class VehicleController:
         older than what is stored (late messages do not overwrite newer ones); its acceleration
         rides along when finite with ``|a| <= max_accel``, else counts 0. The predecessor's
         distance error to the leader (``Cooperation.leader_distance``) is taken when finite and
-        not older than the stored one, clamped to ``+-max_distance_error``, and anchored at this
-        vehicle's odometry of ``stamp``. A call that stores nothing while giving a non-NaN
-        value, or with a non-finite stamp, is counted in ``v2v_rejected``.
+        not older than the stored one, and anchored at this vehicle's odometry of ``stamp``. A
+        call that stores nothing while giving a non-NaN value, or with a non-finite stamp, is
+        counted in ``v2v_rejected``.
         """
         try:
             usable = -_INF < stamp < _INF
@@ -621,8 +623,7 @@ class VehicleController:
             if predecessor_distance == predecessor_distance:
                 given = True
                 if usable and stamp >= self._distance_stamp and -_INF < predecessor_distance < _INF:
-                    limit = self._max_distance_error
-                    self._distance = min(max(predecessor_distance, -limit), limit)
+                    self._distance = predecessor_distance
                     self._distance_stamp = stamp
                     self._distance_anchor = self._odometry_at(stamp)
                     stored = True
@@ -691,6 +692,7 @@ class VehicleController:
             if not self._engaged:
                 flags |= _NOT_ENGAGED
             output = self.safe_command
+            self.distance_error = math.nan  # nothing to broadcast: the followers fall back
         else:
             if not self._engaged:
                 self._engaged = True
@@ -703,15 +705,11 @@ class VehicleController:
             if self._cooperative:
                 lost = self._feedforward(t, front_gap, fresh_gap, speed)
                 flags |= lost
+                distance = 0.0  # the predecessor's distance error to the leader, brought to now
                 if self._w_distance:
-                    distance = self._odometry - self._distance_anchor + self._distance
-                    limit = self._max_distance_error
-                    distance = min(max(distance, -limit), limit)
-                    if lost:  # a lost term counts 0 (the followers get the error to here)
-                        self.distance_error = e_p
-                    else:
-                        e_p += self._w_distance * distance
-                        self.distance_error = e_p
+                    if not lost:
+                        distance = self._odometry - self._distance_anchor + self._distance
+                    self.distance_error = e_p + distance  # lost: the followers get it to here
                 if self._hold_fallback:
                     if lost:
                         self._wide_until = _INF
@@ -725,6 +723,9 @@ class VehicleController:
                         self._t0 = t
                         switched = True
                     self._degraded = degraded
+                if distance and not degraded:  # degraded: the gap alone, until re-engaged
+                    limit = self._max_distance_error
+                    e_p += self._w_distance * min(max(distance, -limit), limit)
             tau = t - self._t0
             rho = 1.0 if degraded else performance(tau, 1.0, self._front_floor, self._front_decay)
             xi = e_p / rho
@@ -854,15 +855,15 @@ class VehicleController:
                 self._leader_speed, self._leader_accel, age if age > 0.0 else 0.0, self._extrapolate
             )
             leader_accel = self._leader_accel
-            odometry_speed = leader
+            odometry_leader = leader
         else:
             if self._needs_leader:
                 flags = _V2V_LOST
             leader = predecessor
             leader_accel = 0.0
-            odometry_speed = speed  # no leader speed: the distance is lost anyway (needs_leader)
+            odometry_leader = math.nan  # the distance is lost then anyway (needs_leader)
         if self._w_distance:
-            flags |= self._integrate_odometry(t, dt, front_gap, speed, odometry_speed)
+            flags |= self._integrate_odometry(t, dt, front_gap, speed, odometry_leader)
         if self._hold_fallback:
             if flags:
                 self.a_ff = self._ff_offset = 0.0  # v_ff holds its last value
@@ -878,15 +879,33 @@ class VehicleController:
         return flags
 
     def _integrate_odometry(
-        self, t: float, dt: float, front_gap: float, speed: float, leader: float
+        self, t: float, dt: float, front_gap: float, speed: float | None, leader: float
     ) -> int:
         """``W += (v_0 - v_i) dt - (gap change)``, kept per tick; the flag if the distance is lost.
 
         ``W(t) - W(t_s)`` is how much the predecessor's distance error to the leader changed
         since ``t_s`` (its rate is ``v_0 - v_{i-1}``, and ``v_{i-1} = v_i + d gap / dt``).
+        Kinematic mode, whose speed input is optional: the last valid speed is held for
+        ``input_timeout``; without one the distance is lost. ``leader`` NaN (lost): W keeps the
+        gap change only.
         """
+        flags = 0
+        if self._kinematic:
+            try:
+                valid = -self.max_speed <= speed <= self.max_speed
+            except TypeError:
+                valid = False
+            if valid:
+                self._speed = speed
+                self._speed_t = t
+            else:
+                speed = self._speed
+                if t - self._speed_t > self.input_timeout:
+                    flags = _V2V_LOST
         if dt < _INF:
-            self._odometry += (leader - speed) * dt - (front_gap - self._odometry_gap)
+            if leader == leader:
+                self._odometry += (leader - speed) * dt
+            self._odometry -= front_gap - self._odometry_gap
         self._odometry_gap = front_gap
         head = (self._odometry_head + 1) % ODOMETRY_TICKS
         self._odometry_head = head
@@ -896,7 +915,7 @@ class VehicleController:
         age = t - self._distance_stamp
         if age < -timeout:  # from the future (clock skew): discard
             self._distance_stamp = -_INF
-        return 0 if -timeout <= age <= timeout else _V2V_LOST
+        return flags if -timeout <= age <= timeout else _V2V_LOST
 
     def _odometry_at(self, stamp: float) -> float:
         """``W`` of the newest kept tick at or before ``stamp`` (the oldest kept, if none)."""

@@ -39,7 +39,7 @@ def test_received_distance_error_joins_the_gap_error_and_is_broadcast():
     c.step(0.0, 4.1, None, 10.0)
     # no motion since the stamp: E_{i-1} as received; e_p = gap error + beta E_{i-1}
     assert c.e_p == pytest.approx(0.1 + 0.5 * 0.3, abs=1e-12)
-    assert c.distance_error == c.e_p  # what the funnel regulates is what goes to the follower
+    assert c.distance_error == pytest.approx(0.1 + 0.3, abs=1e-12)  # E_i, for the follower
     assert not c.status & LOST
 
 
@@ -57,9 +57,17 @@ def test_odometry_brings_the_received_value_to_now():
     assert c.distance_error == pytest.approx(gaps[29] - 4.0 + 0.25 + moved, abs=1e-9)
 
 
-def test_received_value_is_clamped_and_bad_values_are_rejected():
+def test_funnel_takes_up_at_most_the_clamp_and_passes_the_rest_on():
     c = make(max_distance_error=0.5)
     c.cooperate(0.0, leader_speed=5.0, predecessor_distance=3.0)
+    c.step(0.0, 4.2, None, 5.0)
+    assert c.e_p == pytest.approx(0.2 + 0.5)
+    assert c.distance_error == pytest.approx(0.2 + 3.0)
+
+
+def test_bad_distance_values_are_rejected():
+    c = make()
+    c.cooperate(0.0, leader_speed=5.0, predecessor_distance=0.5)
     c.step(0.0, 4.0, None, 5.0)
     assert c.distance_error == pytest.approx(0.5)
     for stamp, value in ((0.0, math.inf), (math.nan, 0.1), (-1.0, 0.1)):
@@ -141,8 +149,12 @@ def test_channel_delivers_the_predecessors_distance_error_with_its_state():
         channel.sent_distance(k, np.array([k + 0.1 * i for i in (1, 2, 3, 4)]))
 
 
-def test_batch_equals_vehicle_controllers_with_delay_and_loss():
-    config = relay_config(6, duration=15.0, v2v={"delay": 0.05, "loss": 0.3, "hop_delay": 0.01})
+@pytest.mark.parametrize(
+    "v2v",
+    [{"delay": 0.05, "loss": 0.3, "hop_delay": 0.01}, {"lost_after": 4.0, "restored_at": 10.0}],
+)
+def test_batch_equals_vehicle_controllers_with_delay_loss_and_outage(v2v):
+    config = relay_config(6, duration=15.0, v2v=v2v)
     batch = simulate(config, backend="batch", record_hz=100)
     vehicles = simulate(config, backend="vehicles", record_hz=100)
     np.testing.assert_allclose(batch.positions, vehicles.positions, rtol=0, atol=1e-9)
@@ -163,3 +175,19 @@ def test_relay_makes_e_ss_invariant_to_n():
             e_ss[beta, n] = result.metrics.e_ss
     assert e_ss[0.0, 40] / e_ss[0.0, 5] > 5
     assert e_ss[1.0, 40] / e_ss[1.0, 5] < 1.5
+
+
+def test_kinematic_mode_uses_the_speed_input_and_loses_the_distance_without_it():
+    values = {"leader_speed": 1.0, "timeout": 0.5, "leader_distance": 1.0}
+    c = VehicleController(
+        FRONT, kp=2.0, mode="kinematic", input_timeout=0.05, cooperation=Cooperation(**values)
+    )
+    for k in range(20):
+        c.cooperate(0.01 * k, leader_speed=5.0, predecessor_distance=0.2)
+        c.step(0.01 * k, 4.0, None, 5.0)
+    assert not c.status & LOST and c.e_p == pytest.approx(0.2)
+    for k in range(20, 40):  # the speed input stops: held for input_timeout, then lost
+        c.cooperate(0.01 * k, leader_speed=5.0, predecessor_distance=0.2)
+        c.step(0.01 * k, 4.0, None, None)
+        assert bool(c.status & LOST) == (k >= 25)  # last speed at 0.19 s
+    assert c.e_p == 0.0 and math.isfinite(c.v_d)

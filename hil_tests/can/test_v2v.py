@@ -379,24 +379,21 @@ def test_distance_error_lost_mid_run_falls_back_and_recovers(platoon):
     assert all(node.v2v.rejected == 0 and node.codec.rejected == 0 for node in p.nodes.values())
 
 
-LARGE = "large_pf_100hz.yaml"
+LARGE = "large_pf_relay_100hz.yaml"  # large_pf_100hz.yaml plus the relayed distance error
 
 
 @pytest.mark.large
 def test_large_platoon_150_nodes_on_one_bus(request, tmp_path):
-    """Issue 9's HIL target: the large config (N = 150, 100 Hz, |u| <= 30 kN) lock-step for its
-    first 20 s, 150 CanNode objects and the plant on ONE bus in this process.
+    """Issue 9's HIL target: the large config (N = 150, 100 Hz, |u| <= 30 kN; the relay variant,
+    which also carries each node's distance error to the leader as V2VDistance) lock-step for
+    its first 20 s, 150 CanNode objects and the plant on ONE bus in this process.
 
     Bus: ``--can-channel`` if given (e.g. vcan0, kernel filters), else a FilteredVirtualBus
     (python-can's ``virtual`` copies every frame to all 151 members: 3.4 ms per send, hours for
     this run). Status frames at 10 Hz instead of 100 (OR-ed flags: no event lost) keep the frames
-    per tick down. Every command of every tick must arrive; the guarantees must hold (until the
-    core helper's large config exists, the stand-in paper_pf_100hz with N = 150 and leader-speed
-    feed-forward checks the bus part only: its gains are not designed for N = 150 and it
-    collides, measured min gap -6.0 m at 20 s).
+    per tick down. Every command of every tick must arrive; the guarantees must hold.
     """
-    path = config_path(LARGE)
-    config = load_config(path) if path.exists() else cooperative(vehicles=150)
+    config = load_config(config_path(LARGE))
     assert config.vehicles == 150 and config.rate_hz == 100.0
     shared = request.config.getoption("--can-channel")
     interface = request.config.getoption("--can-interface")
@@ -426,10 +423,10 @@ def test_large_platoon_150_nodes_on_one_bus(request, tmp_path):
     c = plant.counters
     assert c.commands == 150 * 2000 and not c.missing and c.late == 0
     assert all(node.codec.rejected == 0 and node.callback_errors == 0 for node in nodes)
+    # every node's distance error reached its follower (ideal V2V: one message per tick)
+    assert min(node.v2v.distance_received for node in nodes) >= 2000 - 5
     s = read_states(states)
     assert np.all(s["state"][-1] == int(NodeState.ENGAGED))  # last status before the stop
-    if not path.exists():
-        pytest.skip(f"the bus part passed; the guarantees need {LARGE} (not written yet)")
     assert_gaps_within(config, s["gap"])
     margins = funnel_margins(config, s["t"], s["gap"])
     worst = margins.min(axis=0)

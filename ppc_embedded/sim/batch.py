@@ -117,8 +117,8 @@ class BatchController:
 
         Per vehicle: a finite speed within ``+-max_speed`` with a finite stamp not older than
         the stored one is stored with its acceleration (0 when not finite or beyond
-        ``max_accel``); a finite distance error likewise, clamped and anchored at the
-        odometry of its stamp; NaN entries keep what is stored.
+        ``max_accel``); a finite distance error likewise, anchored at the odometry of its
+        stamp; NaN entries keep what is stored.
         """
         n = self.n
         stamp = np.broadcast_to(np.asarray(stamp, dtype=float), (n,))
@@ -142,8 +142,7 @@ class BatchController:
         distance = np.broadcast_to(np.asarray(predecessor_distance, dtype=float), (n,))
         take = np.isfinite(stamp) & (stamp >= self.distance_stamp) & np.isfinite(distance)
         if take.any():
-            limit = self.cooperation.max_distance_error if self.cooperation else 1.0
-            self.distance[take] = np.clip(distance[take], -limit, limit)
+            self.distance[take] = distance[take]
             self.distance_stamp[take] = stamp[take]
             # the newest kept tick at or before each stamp (ring order: oldest first)
             order = (self.odometry_head + 1 + np.arange(ODOMETRY_TICKS)) % ODOMETRY_TICKS
@@ -246,15 +245,10 @@ class BatchController:
         e_p = spacing_error(front_gaps, self.desired, self.headway, speeds)
         if co is not None:
             cooperative = self.feedforward(t, front_gaps, speeds)
-            if co.needs_distance:
-                limit = co.max_distance_error
-                distance = np.clip(
-                    self.odometry - self.distance_anchor + self.distance, -limit, limit
-                )
+            if co.needs_distance:  # as VehicleController.step
                 lost = cooperative != 0
-                distance = np.where(lost, 0.0, distance)  # a lost term counts 0
-                e_p = e_p + co.leader_distance * distance
-                self.distance_error = e_p
+                distance = np.where(lost, 0.0, self.odometry - self.distance_anchor + self.distance)
+                self.distance_error = e_p + distance
             switched = None
             if co.fallback == "hold":
                 lost = cooperative != 0
@@ -268,6 +262,12 @@ class BatchController:
                 self.degraded = wide
                 tau = t - self.t0
                 kp = np.where(wide, co.fallback_kp, self.kp)
+            if co.needs_distance:  # degraded: the gap alone, until the funnels re-engage
+                limit = co.max_distance_error
+                degraded = lost if wide is None else wide
+                e_p = e_p + co.leader_distance * np.where(
+                    degraded, 0.0, np.clip(distance, -limit, limit)
+                )
         term, e_p, rho_p, violated = self.position_terms(tau, e_p, wide)
         if self.bidirectional:
             # row i of S^T: minus follower i+1's term, evaluated with i+1's funnel
