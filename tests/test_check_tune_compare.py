@@ -144,6 +144,22 @@ def test_shipped_rover_configs_pass_check():
         assert candidate.kp == pytest.approx(config.kp[0], rel=1e-6)
 
 
+@pytest.mark.parametrize("name", ["large_pf_100hz.yaml", "large_pf_relay_100hz.yaml"])
+def test_tune_designs_the_full_feedforward_dynamic_configs(name):
+    """Dynamic mode, the leader's speed fed forward whole: kp from the velocity loop (CASCADE x
+    slower at e = 0), which reproduces the hand design's kp and c; tune then passes."""
+    config = load_config(CONFIG / name)
+    candidate = design(config, 100.0, config.funnels[0].rho_inf, 30000.0, RULE_LEVELS[0])
+    assert candidate.feasible and not candidate.warning
+    assert candidate.kp == pytest.approx(config.kp[0], rel=1e-6)
+    assert candidate.c == pytest.approx(config.velocity_funnel.c, rel=1e-6)
+    assert candidate.position_gain == pytest.approx(candidate.velocity_gain / 10.0)
+    small = config.replace(vehicles=3).replace("simulation", duration=30.0)
+    tuned, runs, rules = tune(small, 100.0, limit=30000.0, seeds=1, refine=1, jobs=1, log=len)
+    assert tuned is not None, rules.problem
+    assert tuned.cooperation == config.cooperation and runs and all(r["held"] for r in runs)
+
+
 def test_tune_says_when_infeasible(paper_pf, tmp_path, capsys):
     code = main(
         [

@@ -16,9 +16,11 @@ The documented search:
    second-order response; below check's 45 degrees a candidate is not even simulated). The
    smallest ``rho_inf`` meeting these rules is found by bisection. With a ``cooperative:``
    speed feed-forward the funnel term carries only the rest of the leader's speed
-   (:func:`~ppc_embedded.sim.check.carried_share`); when the feed-forward carries all of it
-   (kinematic), ``kp`` gives the fastest position loop the rules allow at ``e = 0`` and
-   ``rho_inf`` starts at ``NOISE_FUNNEL`` sensor-noise deviations. Three sets of shares
+   (:func:`~ppc_embedded.sim.check.carried_share`); when the feed-forward carries all of it,
+   ``kp`` gives (kinematic) the fastest position loop the rules allow at ``e = 0`` or
+   (dynamic) a position loop ``CASCADE`` times slower than the velocity loop at ``e = 0``, and
+   ``rho_inf`` starts at ``NOISE_FUNNEL`` sensor-noise deviations and no lower than the
+   config's own (the rules do not bound it then; the simulation does). Three sets of shares
    (``RULE_LEVELS``, from aggressive to conservative) are tried and the passing design with
    the smallest ``rho_inf`` wins.
 2. **Evidence by simulation** at the tick rate over ``--seeds`` vehicle draws, with the sensor
@@ -58,6 +60,10 @@ __all__ = ["Candidate", "add_arguments", "design", "run", "tune"]
 
 TUNE_PHASE_MARGIN = PHASE_MARGIN + 15.0  # degrees: what tune designs for (check accepts 45)
 NOISE_FUNNEL = 5.0  # with full feed-forward: rho_inf of at least this many noise deviations
+# dynamic mode with full feed-forward: position loop this many times slower than the velocity
+# loop (cascade separation; config/large_pf_100hz.yaml's hand design: 5 1/s at e = 0, a faster
+# position loop amplified along the string, docs/large-platoons.md)
+CASCADE = 10.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -150,8 +156,11 @@ def design(
             candidate.warning = f"rho_inf < {NOISE_FUNNEL:g} sensor noise deviations"
         return candidate
     xi = rules.operating * m_upper
-    kp = carried * share * v_top / funnel_term(xi, floor, m_lower, m_upper)
-    position_gain = coupling * kp * funnel_slope(xi, floor, m_lower, m_upper)
+    if share > 0:
+        kp = carried * share * v_top / funnel_term(xi, floor, m_lower, m_upper)
+        position_gain = coupling * kp * funnel_slope(xi, floor, m_lower, m_upper)
+    else:  # dynamic, the feed-forward carries the leader's speed: kp from the velocity loop
+        kp = position_gain = math.nan
     candidate = Candidate(rho_inf, kp, position_gain=position_gain)
     if config.mode == "kinematic":
         vehicle = spec.vehicle
@@ -194,6 +203,10 @@ def design(
             high = mid
     candidate.c = high
     candidate.kv, candidate.velocity_gain = velocity_gain(high)
+    if share <= 0:  # the position loop only corrects: CASCADE x slower, at e = 0
+        position_gain = min(rules.position_share * rate, candidate.velocity_gain / CASCADE)
+        candidate.position_gain = position_gain
+        candidate.kp = position_gain / (coupling * funnel_slope(0.0, floor, m_lower, m_upper))
     if position_gain > rules.position_share * rate:
         candidate.warning = f"position loop {position_gain:.3g} 1/s too fast for {rate:g} Hz"
     elif position_gain > candidate.velocity_gain / 2:
@@ -283,6 +296,8 @@ def _search(config, rate, rules, limit, margin, seeds, refine, jobs, scheduler, 
         return trial, (tuned if ok else None), runs
 
     rho, passing = candidate.rho_inf, None
+    if carried_share(config) <= 0:  # the rules do not bound rho_inf: start at the config's
+        rho = max(rho, config.funnels[0].rho_inf)
     while passing is None:  # widen until the simulation agrees
         trial, tuned, runs = attempt(rho)
         if tuned is not None:
