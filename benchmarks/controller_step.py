@@ -101,7 +101,10 @@ def main() -> None:
     large = load_config(LARGE)
     for path in (LARGE, RELAY):
         for mode in ("dynamic", "kinematic"):
-            config = load_config(path).replace(mode=mode)
+            config = load_config(path)
+            if mode == "kinematic":  # no velocity stage there, so no integral action
+                config = config.replace("gains", ki=0.0)
+            config = config.replace(mode=mode)
             fresh = config.controller(1)
             # the timed ticks are at t = 1: age 0
             fresh.cooperate(1.0, 10.0, 0.5, 10.0, 0.5, predecessor_distance=0.1)

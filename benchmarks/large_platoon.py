@@ -9,7 +9,7 @@ verdict is the gap band: no collision, no gap above Delta_con).
 
     python benchmarks/large_platoon.py [--config config/large_pf_relay_100hz.yaml]
                                        [--seeds 1-10] [--vehicles 10 25 50 100 150]
-                                       [--rho-inf 0.05 --kp 0.0125]   (the config's by default)
+                                       [--rho-inf 0.05 --kp 0.0125 --ki 0]  (default: the config's)
 
 E_ss also for the V2V cases (eq. metric2 over the whole run, degraded spells included).
 """
@@ -67,13 +67,16 @@ def main() -> None:
     parser.add_argument("--vehicles", type=int, nargs="+", default=[10, 25, 50, 100, 150])
     parser.add_argument("--rho-inf", type=float, help="funnel.rho_inf instead of the config's")
     parser.add_argument("--kp", type=float, help="gains.kp instead of the config's")
+    parser.add_argument("--ki", type=float, help="gains.ki instead of the config's")
     args = parser.parse_args()
     base = load_config(args.config)
     if args.rho_inf is not None:
         base = base.replace("funnel", rho_inf=args.rho_inf)
     if args.kp is not None:
         base = base.replace("gains", kp=args.kp)
-    print(f"rho_inf {base.funnels[0].rho_inf:g} m, kp {base.kp[0]:g}")
+    if args.ki is not None:
+        base = base.replace("gains", ki=args.ki)
+    print(f"rho_inf {base.funnels[0].rho_inf:g} m, kp {base.kp[0]:g}, ki {base.ki:g}")
     print(
         f"{args.config.name}: {base.rate_hz:g} Hz, |u| <= {base.output_limit:g} N, "
         f"seeds {args.seeds}"

@@ -50,8 +50,10 @@ SCHEMA: dict[str, dict[str, Any]] = {
     },
     "funnel": {"rho_inf": REQUIRED, "decay": REQUIRED, "m_lower": None, "m_upper": None},
     "velocity_funnel": {"a": 2.0, "b": 0.0, "c": 0.1, "decay": 0.1},
-    "gains": {"kp": REQUIRED, "kv": 1.0},
-    "limits": {"output": None, "rate": None},
+    # ki (not in the paper): integral action on the velocity error, dynamic mode, N s / m... see
+    # VehicleController; limits.integral clamps its force (null: limits.output)
+    "gains": {"kp": REQUIRED, "kv": 1.0, "ki": 0.0},
+    "limits": {"output": None, "rate": None, "integral": None},
     "guards": {
         "input_timeout": 0.1,
         "safe_command": 0.0,
@@ -120,6 +122,8 @@ class PlatoonConfig:
     raw: Mapping[str, Any] = field(repr=False, compare=False)
     cooperation: Cooperation | None = None  # the ``cooperative:`` section; None = paper's law
     headway: float = 0.0  # s, constant time headway of every funnel (0: constant spacing)
+    ki: float = 0.0  # integral action on the velocity error (0: the paper's law)
+    integral_limit: float = math.inf  # |integral force| [N]
 
     @property
     def unit(self) -> str:
@@ -156,6 +160,8 @@ class PlatoonConfig:
             max_speed=g.max_speed,
             funnel_clamp=g.funnel_clamp,
             cooperation=self.cooperation,
+            ki=self.ki,
+            integral_limit=self.integral_limit,
             **kwargs,
         )
 
@@ -372,6 +378,14 @@ class _Parser:
         rate_limit = (
             None if limits["rate"] is None else self.number(limits["rate"], "limits.rate", gt=0)
         )
+        ki = self.number(gains["ki"], "gains.ki", ge=0)
+        if ki and mode != "dynamic":
+            raise self.error("gains.ki", "integral action needs mode: dynamic (a velocity stage)")
+        integral_limit = (
+            output_limit
+            if limits["integral"] is None
+            else self.number(limits["integral"], "limits.integral", gt=0)
+        )
         widest = max(f.desired_gap for f in funnels)
         if not guards.max_range > widest:
             raise self.error(
@@ -409,6 +423,8 @@ class _Parser:
             raw=copy.deepcopy(dict(data)),
             cooperation=cooperation,
             headway=headway,
+            ki=ki,
+            integral_limit=integral_limit,
         )
 
     def cooperation(self, data: Mapping[str, Any], spacing: tuple[float, str, str]) -> Cooperation:

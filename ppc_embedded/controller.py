@@ -33,6 +33,7 @@ from ppc_embedded.law import (
     extrapolated_speed,
     funnel_margin,
     funnel_term,
+    integrated,
     low_pass,
     modulated_error,
     performance,
@@ -287,7 +288,10 @@ class VehicleController:
     ``eps_p``, ``v_d``, ``e_v``, ``rho_v``, ``xi_v``, ``eps_v``, ``output``, ``flags``/``status``,
     ``position_margin``, ``rear_margin``, ``velocity_margin`` and ``funnel_margin``; with
     ``cooperation``: ``v_ff`` (speed feed-forward in v_d), ``a_ff`` (acceleration term) and
-    ``v2v_rejected`` (count of rejected :meth:`cooperate` calls).
+    ``v2v_rejected`` (count of rejected :meth:`cooperate` calls); with ``ki`` > 0 (dynamic
+    mode, not in the paper): ``integral``, the force of the integral action on the velocity
+    error (``law.integrated``, clamped to ``+-integral_limit``; held while the safe command is
+    out), added to eq. (u).
     """
 
     __slots__ = (
@@ -307,6 +311,8 @@ class VehicleController:
         "funnel_clamp",
         "clock",
         "cooperation",
+        "ki",
+        "integral_limit",
         # precomputed constants of the hot path
         "_front_desired",
         "_front_m_lower",
@@ -398,6 +404,7 @@ class VehicleController:
         "v_ff",
         "a_ff",
         "distance_error",
+        "integral",
     )
 
     def __init__(
@@ -419,6 +426,8 @@ class VehicleController:
         funnel_clamp: float = 1.0e-3,
         clock: Callable[[], float] = time.monotonic,
         cooperation: Cooperation | None = None,
+        ki: float = 0.0,
+        integral_limit: float = math.inf,
     ) -> None:
         _require(architecture in ARCHITECTURES, f"architecture must be one of {ARCHITECTURES}")
         _require(mode in MODES, f"mode must be one of {MODES}, got {mode!r}")
@@ -438,6 +447,11 @@ class VehicleController:
             math.isfinite(safe_command) and abs(safe_command) <= output_limit,
             f"safe_command must be finite and within +-output_limit, got {safe_command!r}",
         )
+        _require(
+            math.isfinite(ki) and ki >= 0.0 and (ki == 0.0 or mode == "dynamic"),
+            f"ki must be finite and >= 0, and 0 in kinematic mode; got {ki!r}",
+        )
+        _require(integral_limit > 0.0, f"integral_limit must be > 0, got {integral_limit!r}")
         _finite_positive("max_range", max_range)
         _finite_positive("max_speed", max_speed)
         _require(0.0 < funnel_clamp < 1.0, f"funnel_clamp must be in (0, 1), got {funnel_clamp!r}")
@@ -461,6 +475,8 @@ class VehicleController:
         self.max_speed = float(max_speed)
         self.funnel_clamp = float(funnel_clamp)
         self.clock = clock
+        self.ki = float(ki)
+        self.integral_limit = float(integral_limit)
         inside = 1.0 - self.funnel_clamp
         self._front_desired = front.desired_gap
         self._front_m_lower = front.m_lower
@@ -546,6 +562,7 @@ class VehicleController:
             self._odometry_w[k] = 0.0
         self._odometry_head = 0
         self.distance_error = 0.0
+        self.integral = 0.0
 
     @property
     def engaged(self) -> bool:
@@ -778,6 +795,17 @@ class VehicleController:
                 self.e_v = e_v
                 self.rho_v = rho
                 self.xi_v = xi
+                if self.ki:  # integral action on e_v, clamped (anti-windup)
+                    dt = t - self._last_t
+                    if dt < _INF:
+                        integral = integrated(self.integral, e_v, dt, self.ki)
+                        limit = self.integral_limit
+                        if integral > limit:
+                            integral = limit
+                        elif integral < -limit:
+                            integral = -limit
+                        self.integral = integral
+                    output += self.integral
             if self._cooperative:
                 output += self.a_ff
 

@@ -22,6 +22,7 @@ __all__ = [
     "funnel_bounds",
     "funnel_margin",
     "funnel_term",
+    "integrated",
     "low_pass",
     "modulated_error",
     "performance",
@@ -139,3 +140,14 @@ def cooperative_feedforward(
 def low_pass(previous: Any, value: Any, dt: Any, time_constant: Any) -> Any:
     """One step of a first-order low-pass: ``y + dt / (tau + dt) * (x - y)``; tau = 0: x."""
     return previous + (value - previous) * dt / (time_constant + dt)
+
+
+def integrated(integral: Any, e_v: Any, dt: Any, ki: Any) -> Any:
+    """One step of integral action on the velocity error, ``I - ki e_v dt`` (not in the paper).
+
+    A P-type velocity funnel needs a steady error to hold a steady force (drag at cruise
+    speed); every follower then needs the same position correction, which adds up in the
+    errors to the leader and, under BD (eq. v_d_bidirectional), in the front follower's funnel
+    term. The integral takes that force over; the caller clamps it (anti-windup).
+    """
+    return integral - ki * e_v * dt

@@ -170,6 +170,7 @@ def test_relay_makes_e_ss_invariant_to_n():
             config = relay_config(n, duration=40.0)
             data = copy.deepcopy(dict(config.raw))
             data["cooperative"]["leader_distance"] = beta
+            data["gains"]["ki"] = 0.0  # the relay alone (the integral takes the bias over too)
             result = simulate(parse_config(data, "x.yaml"), backend="batch", record_hz=10)
             assert result.metrics.funnel_held.all()
             e_ss[beta, n] = result.metrics.e_ss

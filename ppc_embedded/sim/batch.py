@@ -20,6 +20,7 @@ from ppc_embedded.law import (
     cooperative_feedforward,
     extrapolated_speed,
     funnel_term,
+    integrated,
     low_pass,
     performance,
     spacing_error,
@@ -62,6 +63,8 @@ class BatchController:
         self.velocity_funnel = vf
         self.output_limit = config.output_limit
         self.rate_limit = config.rate_limit
+        self.ki = config.ki
+        self.integral_limit = config.integral_limit
         self.cooperation = config.cooperation
         self.max_speed = config.guards.max_speed
         self.reset()
@@ -93,6 +96,7 @@ class BatchController:
         self.rate_gap: np.ndarray | None = None
         self.v_ff = np.zeros(n)
         self.a_ff = np.zeros(n)
+        self.integral = np.zeros(n)
         # the predecessor's distance error to the leader (Cooperation.leader_distance)
         self.distance = np.zeros(n)
         self.distance_stamp = np.full(n, -np.inf)
@@ -303,6 +307,14 @@ class BatchController:
             violated = violated | (raw >= self.xi_v_max) | (raw <= -self.xi_v_max)
             output = -self.kv * funnel_term(xi_v, rho_v, 1.0, 1.0, xp=np)
             self.e_v, self.rho_v = e_v, rho_v
+            if self.ki:  # as VehicleController: integral action on e_v, clamped
+                dt = t - self.last_t
+                if dt < np.inf:
+                    limit = self.integral_limit
+                    self.integral = np.clip(
+                        integrated(self.integral, e_v, dt, self.ki), -limit, limit
+                    )
+                output = output + self.integral
         if self.cooperation is not None:
             output = output + self.a_ff
         flags = violated * FUNNEL | cooperative
