@@ -67,6 +67,10 @@ ARM64_DESELECTED = (
     "tests/test_sim.py::test_input_constraint_is_flagged_and_reported",
     "tests/test_sim.py::test_halving_the_plant_step_changes_metrics_by_under_1_percent",
     "tests/test_compare.py::test_compare_runs_every_law_and_given_ppc_configs",
+    # 2-5 s each natively (N = 5-40 platoons for 30-45 s, a tune search): string-level numerics
+    "tests/test_check_tune_compare.py::test_tune_designs_the_full_feedforward_dynamic_configs",
+    "tests/test_leader_distance.py::test_relay_makes_e_ss_invariant_to_n",
+    "tests/test_integral.py::test_bd_holds_at_100_hz_only_with_the_integral",
 )
 
 
