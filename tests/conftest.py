@@ -1,3 +1,5 @@
+import tracemalloc
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -21,3 +23,19 @@ def paper_bd():
 @pytest.fixture
 def robots():
     return load_config(CONFIG / "ir_robots.yaml")
+
+
+def traced_growth(measure: Callable[[], None], warm: Callable[[], None] | None = None) -> int:
+    """Bytes the traced heap grew by over ``measure()`` (after ``warm()``, also traced, so that
+    objects kept in fixed slots, e.g. the odometry ring, count before and after alike).
+    The bytecode side of "allocates nothing" is tests/test_allocation.py's."""
+    tracemalloc.start()
+    try:
+        if warm is not None:
+            warm()
+        start, _ = tracemalloc.get_traced_memory()
+        measure()
+        end, _ = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return end - start

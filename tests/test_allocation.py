@@ -99,7 +99,16 @@ def test_hot_path_bytecode_builds_no_containers():
     from ppc_embedded import law
     from ppc_embedded.controller import VehicleController
 
-    for function in (VehicleController.step, law.performance, law.funnel_term):
+    for function in (
+        VehicleController.step,
+        VehicleController.cooperate,
+        VehicleController._feedforward,
+        VehicleController._integrate_odometry,
+        VehicleController._odometry_at,
+        law.performance,
+        law.funnel_term,
+        law.integrated,
+    ):
         ops = {ins.opname for ins in dis.get_instructions(function)}
         assert not ops & BUILD_OPS, f"{function.__qualname__} builds containers: {ops & BUILD_OPS}"
         called = {

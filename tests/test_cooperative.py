@@ -2,9 +2,7 @@
 batch path, the simulated V2V channel."""
 
 import copy
-import dis
 import math
-import tracemalloc
 
 import numpy as np
 import pytest
@@ -14,6 +12,7 @@ from ppc_embedded.controller import Cooperation
 from ppc_embedded.law import funnel_term
 from ppc_embedded.sim.batch import BatchController
 from ppc_embedded.sim.v2v import Channel, V2VSpec, v2v_spec
+from tests.conftest import traced_growth
 
 FRONT = Funnel(desired_gap=4.0, m_lower=3.8, m_upper=3.8, rho_inf=0.2, decay=0.1)
 LOST = Status.V2V_LOST
@@ -223,11 +222,9 @@ def test_late_message_does_not_overwrite_a_newer_one_and_bad_accel_counts_zero()
     assert c.v_ff == 3.0  # accel 1e6 > max_accel counts 0: no extrapolation
 
 
-def test_cooperate_and_step_allocate_nothing_and_build_no_containers():
+def test_cooperate_and_step_allocate_nothing():
+    """(Their bytecode builds no containers: tests/test_allocation.py.)"""
     c = make("dynamic", leader_speed=0.7, predecessor_speed=0.3, leader_accel=500.0)
-    for function in (VehicleController.cooperate, VehicleController._feedforward):
-        ops = {ins.opname for ins in dis.get_instructions(function)}
-        assert not ops & {"BUILD_LIST", "BUILD_TUPLE", "BUILD_MAP", "LIST_APPEND"}, ops
 
     def run(t0, ticks):
         for k in range(ticks):
@@ -237,14 +234,7 @@ def test_cooperate_and_step_allocate_nothing_and_build_no_containers():
             c.step(t, 4.0 + 0.2 * math.sin(t), None, 9.5)
 
     run(0.0, 1000)
-    tracemalloc.start()
-    try:
-        start, _ = tracemalloc.get_traced_memory()
-        run(10.0, 20000)
-        end, _ = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
-    assert end - start <= 0
+    assert traced_growth(lambda: run(10.0, 20000)) <= 0
 
 
 # --- the cooperative: section ------------------------------------------------------------------

@@ -3,8 +3,6 @@ the per-vehicle controller, the batch path, the config, and what it does for BD.
 
 import copy
 import math
-import tracemalloc
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,8 +10,8 @@ import pytest
 from ppc_embedded import ConfigError, Funnel, VehicleController, load_config, parse_config
 from ppc_embedded.law import integrated
 from ppc_embedded.sim.engine import simulate
+from tests.conftest import CONFIG, traced_growth
 
-CONFIG = Path(__file__).resolve().parents[1] / "config"
 FRONT = Funnel(desired_gap=4.0, m_lower=3.8, m_upper=3.8, rho_inf=0.2, decay=0.1)
 
 
@@ -67,15 +65,7 @@ def test_step_with_integral_allocates_nothing():
             c.step(t, 4.0 + 0.2 * math.sin(t), None, 1.0 + math.sin(t))
 
     run(0.0, 1000)
-    tracemalloc.start()
-    try:
-        run(10.0, 1000)
-        start, _ = tracemalloc.get_traced_memory()
-        run(30.0, 10000)
-        end, _ = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
-    assert end - start <= 0
+    assert traced_growth(lambda: run(30.0, 10000), warm=lambda: run(10.0, 1000)) <= 0
 
 
 @pytest.mark.parametrize(

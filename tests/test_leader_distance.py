@@ -3,10 +3,7 @@ odometry that brings it to now, the fallback, the batch path, the channel, and w
 a string (E_ss of eq. metric2 invariant to N)."""
 
 import copy
-import dis
 import math
-import tracemalloc
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,8 +12,8 @@ from ppc_embedded import ConfigError, Funnel, Status, VehicleController, load_co
 from ppc_embedded.controller import ODOMETRY_TICKS, Cooperation
 from ppc_embedded.sim.engine import simulate
 from ppc_embedded.sim.v2v import Channel, V2VSpec
+from tests.conftest import CONFIG, traced_growth
 
-CONFIG = Path(__file__).resolve().parents[1] / "config"
 FRONT = Funnel(desired_gap=4.0, m_lower=3.8, m_upper=3.8, rho_inf=0.2, decay=0.1)
 LOST = Status.V2V_LOST
 
@@ -94,10 +91,8 @@ def test_stale_distance_falls_back_and_recovers():
 
 
 def test_distance_and_odometry_allocate_nothing():
+    """(Their bytecode builds no containers: tests/test_allocation.py.)"""
     c = make()
-    for function in (VehicleController._integrate_odometry, VehicleController._odometry_at):
-        ops = {ins.opname for ins in dis.get_instructions(function)}
-        assert not ops & {"BUILD_LIST", "BUILD_TUPLE", "BUILD_MAP", "LIST_APPEND"}, ops
 
     def run(t0, ticks):
         for k in range(ticks):
@@ -106,15 +101,9 @@ def test_distance_and_odometry_allocate_nothing():
             c.step(t, 4.0 + 0.2 * math.sin(t), None, 9.5)
 
     run(0.0, ODOMETRY_TICKS + 10)  # the odometry ring has wrapped
-    tracemalloc.start()
-    try:
-        run(20.0, 5000)  # the ring's entries (and its head's int) are traced objects now
-        start, _ = tracemalloc.get_traced_memory()
-        run(100.0, 5000)
-        end, _ = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
-    assert end - start <= 0, "memory grows with the ticks"
+    # warmed while tracing: the ring's entries (and its head's int) are traced objects then
+    growth = traced_growth(lambda: run(100.0, 5000), warm=lambda: run(20.0, 5000))
+    assert growth <= 0, "memory grows with the ticks"
 
 
 @pytest.mark.parametrize(
