@@ -50,8 +50,8 @@ SCHEMA: dict[str, dict[str, Any]] = {
     },
     "funnel": {"rho_inf": REQUIRED, "decay": REQUIRED, "m_lower": None, "m_upper": None},
     "velocity_funnel": {"a": 2.0, "b": 0.0, "c": 0.1, "decay": 0.1},
-    # ki (not in the paper): integral action on the velocity error, dynamic mode, N s / m... see
-    # VehicleController; limits.integral clamps its force (null: limits.output)
+    # ki [N/m] (not in the paper): integral action on the velocity error, dynamic mode only,
+    # see VehicleController; limits.integral [N] clamps its force (null: limits.output)
     "gains": {"kp": REQUIRED, "kv": 1.0, "ki": 0.0},
     "limits": {"output": None, "rate": None, "integral": None},
     "guards": {
@@ -399,7 +399,7 @@ class _Parser:
                 f"|{guards.safe_command:g}| exceeds limits.output = {output_limit:g}",
             )
         cooperation = (
-            self.cooperation(data, (headway, architecture, mode))
+            self.cooperation(data, headway, architecture)
             if data.get("cooperative") is not None
             else None
         )
@@ -427,8 +427,10 @@ class _Parser:
             integral_limit=integral_limit,
         )
 
-    def cooperation(self, data: Mapping[str, Any], spacing: tuple[float, str, str]) -> Cooperation:
-        """The ``cooperative:`` section; ``spacing`` = (headway, architecture, mode)."""
+    def cooperation(
+        self, data: Mapping[str, Any], headway: float, architecture: str
+    ) -> Cooperation:
+        """The ``cooperative:`` section (``leader_distance`` needs PF and no headway)."""
         values = self.section(data, "cooperative")
         out: dict[str, Any] = {}
         for key, value in values.items():
@@ -446,15 +448,10 @@ class _Parser:
         for key in ("leader_speed", "predecessor_speed", "leader_distance"):
             if out[key] > 1:
                 raise self.error(f"cooperative.{key}", f"must be <= 1, got {out[key]:g}")
-        headway, architecture, _ = spacing
-        if out["leader_distance"] and not (
-            headway == 0.0 and architecture == "pf" and out["leader_speed"] > 0
-        ):
+        if out["leader_distance"] and not (headway == 0.0 and architecture == "pf"):
             raise self.error(
-                "cooperative.leader_distance",
-                "needs architecture: pf, platoon.headway: 0 and cooperative.leader_speed > 0 "
-                "(the leader's speed brings the received error to now)",
-            )
+                "cooperative.leader_distance", "needs architecture: pf and platoon.headway: 0"
+            )  # (its need of leader_speed > 0 is Cooperation's own check)
         return self.build(Cooperation, "cooperative", out)
 
     def vehicle_overrides(self, value: Any, vehicles: int) -> dict[int, dict[str, Any]]:

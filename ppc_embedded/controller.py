@@ -79,6 +79,17 @@ _INF = math.inf
 ODOMETRY_TICKS = 1024  #: ticks of own odometry kept to bring a received distance error to now
 
 
+def _within(value: float | None, limit: float) -> bool:
+    """``-limit <= value <= limit`` for an input that may be None or NaN (then False).
+
+    ``step`` inlines the same test for its own inputs (the hot path); the kinematic-mode
+    readers of the optional speed input call this."""
+    try:
+        return -limit <= value <= limit
+    except TypeError:
+        return False
+
+
 def _require(ok: bool, message: str) -> None:
     if not ok:
         raise ValueError(message)
@@ -861,13 +872,8 @@ class VehicleController:
             predecessor_accel = 0.0
             predecessor = self._predecessor_estimate
             if self._range_rate_fallback:
-                if self._kinematic:  # the speed input is optional: without it, hold
-                    try:
-                        valid = -self.max_speed <= speed <= self.max_speed
-                    except TypeError:
-                        valid = False
-                else:
-                    valid = True
+                # kinematic mode: the speed input is optional; without it, hold
+                valid = not self._kinematic or _within(speed, self.max_speed)
                 if valid and dt < _INF:
                     predecessor = low_pass(
                         predecessor, speed + self._range_rate, dt, self._fallback_tau
@@ -919,11 +925,7 @@ class VehicleController:
         """
         flags = 0
         if self._kinematic:
-            try:
-                valid = -self.max_speed <= speed <= self.max_speed
-            except TypeError:
-                valid = False
-            if valid:
+            if _within(speed, self.max_speed):
                 self._speed = speed
                 self._speed_t = t
             else:

@@ -103,7 +103,7 @@ class BatchController:
         self.distance_anchor = np.zeros(n)
         self.distance_error = np.zeros(n)  # what each vehicle broadcasts
         self.odometry = np.zeros(n)
-        self.odometry_gap: np.ndarray | None = None
+        self.odometry_gap = np.zeros(n)  # the front gaps of the last tick
         self.odometry_t = np.full(ODOMETRY_TICKS, -np.inf)
         self.odometry_w = np.zeros((ODOMETRY_TICKS, n))
         self.odometry_head = 0
@@ -209,7 +209,7 @@ class BatchController:
 
     def integrate_odometry(self, t, dt, gaps, speeds, leader) -> np.ndarray:
         """``VehicleController._integrate_odometry`` for all N; True where the distance is lost."""
-        if self.odometry_gap is not None and dt < np.inf:
+        if dt < np.inf:  # the first tick has none
             self.odometry += (leader - speeds) * dt - (gaps - self.odometry_gap)
         self.odometry_gap = np.array(gaps, dtype=float)
         self.odometry_head = (self.odometry_head + 1) % ODOMETRY_TICKS
@@ -249,13 +249,12 @@ class BatchController:
         e_p = spacing_error(front_gaps, self.desired, self.headway, speeds)
         if co is not None:
             cooperative = self.feedforward(t, front_gaps, speeds)
+            lost = cooperative != 0
             if co.needs_distance:  # as VehicleController.step
-                lost = cooperative != 0
                 distance = np.where(lost, 0.0, self.odometry - self.distance_anchor + self.distance)
                 self.distance_error = e_p + distance
             switched = None
             if co.fallback == "hold":
-                lost = cooperative != 0
                 back = ~lost & (self.wide_until == np.inf)  # V2V is back: wide for a while
                 self.wide_until[lost] = np.inf
                 self.wide_until[back] = t + co.recovery_time
