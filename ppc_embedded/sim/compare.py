@@ -4,8 +4,10 @@ Rows: PPC-PF/BD with the comparative-study settings of the paper's Section V-B (
 gains, ``rho_inf = 0.5 sigma_min(S) / sqrt(N)``, convergence ``exp(-2 t)`` for rho_p and rho_v),
 PPC with given configs as they are (``--ppc CONFIG``, re-sized to N), the linear PF/BD laws
 (gains tuned once at N = 10, ``--tune-baseline`` repeats that search) and the Plexe laws (ACC,
-PATH CACC, Ploeg's CACC; :mod:`ppc_embedded.sim.baseline`), and on request (``--methods
-sampled``) the sampled-data funnel law, judged by its own funnel. ``--baseline-gains`` chooses the
+PATH CACC, Ploeg's CACC; :mod:`ppc_embedded.sim.baseline`), and any other
+:class:`~ppc_embedded.sim.baseline.LongitudinalLaw` named ``MODULE:CLASS`` in ``--methods`` (a
+study's law, e.g. ``studies.sampled_funnel.law:SampledFunnel`` from a checkout; a law with a
+``prescribed_funnel`` is judged by that funnel). ``--baseline-gains`` chooses the
 baselines' gains: ``plexe`` (default: Plexe's defaults, the 1 kHz linear gains), ``tuned`` (tuned
 for this plant at 100 Hz by ``benchmarks/tune_baselines.py``) or a YAML gain set. Everything
 runs in the sampled-data mode at ``--rate`` on the same vehicles (seeded), in parallel over
@@ -21,35 +23,50 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import importlib
 import itertools
 import math
 import os
+import sys
 import time
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
-from ppc_embedded.config import PlatoonConfig, load_config
-from ppc_embedded.sim.baseline import GAIN_SETS, LAWS, LinearBaseline, gain_set
+from ppc_embedded.config import ConfigError, PlatoonConfig, load_config
+from ppc_embedded.sim.baseline import (
+    GAIN_SETS,
+    LAWS,
+    PLEXE_GAINS,
+    LinearBaseline,
+    LongitudinalLaw,
+    gain_set,
+)
 from ppc_embedded.sim.engine import simulate
 from ppc_embedded.sim.metrics import Tracker
 from ppc_embedded.sim.v2v import v2v_spec
 
-__all__ = ["Case", "add_arguments", "comparison_config", "run", "run_case", "sigma_min_s"]
+__all__ = [
+    "Case",
+    "add_arguments",
+    "comparison_config",
+    "law_class",
+    "run",
+    "run_case",
+    "sigma_min_s",
+]
 
 DEFAULT_N = (10, 25, 50, 100, 150)
 PAPER_GAINS = {"pf": (0.1, 100.0), "bd": (10.0, 1000.0)}  # Section V-A
 METHODS = ("ppc", "linear", *LAWS)
-DEFAULT_METHODS = tuple(m for m in METHODS if m != "sampled")  # the sampled funnel: on request
-PREDECESSOR_ONLY = tuple(LAWS)  # the Plexe laws are PF-type: no rear sensor
 
 
 class Case(NamedTuple):
     """One run of the comparison (a tuple, so that it pickles for any pool)."""
 
     source: str  # the scenario's config (vehicles, leader, plant)
-    method: str  # ppc | linear | acc | cacc | ploeg | ppc:CONFIG (a PPC config as it is)
+    method: str  # ppc | linear | acc | cacc | ploeg | MODULE:CLASS | ppc:CONFIG (as it is)
     architecture: str
     n: int
     rate: float
@@ -79,10 +96,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--methods",
         nargs="+",
-        choices=METHODS,
-        default=list(DEFAULT_METHODS),
-        help="laws to compare (default: all but sampled, the sampled-data funnel law of "
-        "docs/sampled-data-funnel.md)",
+        type=_method,
+        default=list(METHODS),
+        help=f"laws to compare: {', '.join(METHODS)} (default: all) or MODULE:CLASS, a "
+        "LongitudinalLaw importable here (a study's law)",
     )
     parser.add_argument(
         "--ppc",
@@ -125,6 +142,41 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def law_class(method: str) -> type[LongitudinalLaw] | None:
+    """The baseline law of ``method``: a built-in (:data:`~ppc_embedded.sim.baseline.LAWS`), or
+    ``MODULE:CLASS`` imported with the working directory on ``sys.path`` (as uvicorn's
+    ``--app-dir .``: a checkout's ``studies`` from the ``ppc`` command); None for ``ppc``,
+    ``linear`` and ``ppc:CONFIG``."""
+    if method in LAWS:
+        return LAWS[method]
+    module_name, colon, class_name = method.partition(":")
+    if not colon or module_name == "ppc":
+        return None
+    if os.getcwd() not in sys.path:
+        sys.path.insert(0, os.getcwd())
+    try:
+        law = getattr(importlib.import_module(module_name), class_name)
+    except (ImportError, AttributeError) as exc:
+        raise ConfigError(
+            f"{method}: cannot import {class_name} from {module_name}: {exc}"
+        ) from None
+    if not (isinstance(law, type) and issubclass(law, LongitudinalLaw) and law.name):
+        raise ConfigError(f"{method}: not a LongitudinalLaw with a name")
+    return law
+
+
+def _method(text: str) -> str:
+    """``--methods`` entries: a built-in name or an importable ``MODULE:CLASS``."""
+    if text in METHODS:
+        return text
+    try:
+        if law_class(text) is not None:
+            return text
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    raise argparse.ArgumentTypeError(f"{text!r}: not one of {', '.join(METHODS)} nor MODULE:CLASS")
+
+
 def sigma_min_s(n: int) -> float:
     """Smallest singular value of S (s_ii = 1, s_{i+1,i} = -1), eq. (error_vector)."""
     s = np.eye(n) - np.eye(n, k=-1)
@@ -164,6 +216,7 @@ def run_case(case: tuple) -> dict:
     case = Case(*case)
     config = case_config(case)
     method = case.method
+    law = law_class(method)
     factory = None
     kp, kv = config.kp[0], config.kv[0]
     if case.gains is not None and not method.startswith("ppc:"):
@@ -171,19 +224,21 @@ def run_case(case: tuple) -> dict:
         if method == "ppc":
             config = config.replace("gains", kp=kp, kv=kv)
     law_gains = dict(case.law_gains)
-    if not law_gains and (method == "linear" or method in LAWS):
-        law_gains = gain_set("plexe")[_row_name(method, case.architecture)]
+    if not law_gains and method == "linear":
+        law_gains = PLEXE_GAINS[_row_name(method, case.architecture)]
+    elif not law_gains and law is not None:
+        law_gains = dict(law.default_gains)
     if method == "linear":
         kp, kv = case.gains or (law_gains["kp"], law_gains["kv"])
 
         def factory(cfg, plant):
             return LinearBaseline(cfg, plant, kp, kv, seed=case.seed, model_error=case.model_error)
 
-    elif method in LAWS:
+    elif law is not None:
         kp = kv = math.nan
 
         def factory(cfg, plant):
-            return LAWS[method](
+            return law(
                 cfg,
                 plant,
                 **law_gains,
@@ -201,10 +256,11 @@ def run_case(case: tuple) -> dict:
             laws.append(law_factory(cfg, plant))
             return laws[0]
 
-    if method == "sampled":  # judged by its own funnel (its gains' rho_inf and decay)
-        config = config.replace("funnel", rho_inf=law_gains["rho_inf"], decay=law_gains["decay"])
+    funnel = None if law is None else law.prescribed_funnel(law_gains)
+    if funnel is not None:  # judged by the funnel it promises
+        config = config.replace("funnel", **funnel)
     # a time-headway law's errors are measured against its own policy: every tick recorded
-    record_hz = config.rate_hz if method in LAWS and LAWS[method].headway else 10.0
+    record_hz = config.rate_hz if law is not None and law.headway else 10.0
     v2v = None  # the same V2V delay for PPC's cooperative configs as for CACC and Ploeg
     if case.v2v_delay is not None and factory is None:
         v2v = dataclasses.replace(v2v_spec(config), delay=case.v2v_delay)
@@ -214,7 +270,9 @@ def run_case(case: tuple) -> dict:
         m = _metrics_with_headway(result, laws[0].headway, case.t_s)
     return {
         "method": method,
-        "architecture": case.architecture if method not in LAWS else "pf",
+        "law": law.name if law is not None else method,
+        "architecture": case.architecture if law is None else "pf",
+        "judged_by_funnel": law is None or funnel is not None,
         "N": case.n,
         "E_ts": m.e_ts,
         "E_ss": m.e_ss,
@@ -248,17 +306,22 @@ def _metrics_with_headway(result, headway: float, t_s: float):
 
 
 def _row_name(method: str, architecture: str) -> str:
-    """The baseline's name in a gain set (``acc``, ``linear-pf``, ...)."""
-    return f"linear-{architecture}" if method == "linear" else method
+    """The baseline's name in a gain set (``acc``, ``linear-pf``, ``sampled``, ...)."""
+    if method == "linear":
+        return f"linear-{architecture}"
+    law = law_class(method)
+    return law.name if law is not None else method
 
 
 def cases_of(args: argparse.Namespace) -> list[Case]:
     """The runs of ``ppc compare``: each method on each architecture it has, for each N."""
-    methods = [(m, a) for m in args.methods for a in (("pf",) if m in LAWS else ("pf", "bd"))]
+    laws = {m: law_class(m) for m in args.methods}  # the Plexe-type laws are PF: no rear sensor
+    methods = [(m, a) for m, law in laws.items() for a in (("pf",) if law else ("pf", "bd"))]
     methods += [(f"ppc:{path}", load_config(path).architecture) for path in args.ppc]
     common = (args.rate, args.duration, args.t_s, args.seed, None, args.u_max, args.v2v_delay)
     common += (args.model_error,)
-    gains = gain_set(args.baseline_gains)
+    rows = {**PLEXE_GAINS, **{law.name: law.default_gains for law in laws.values() if law}}
+    gains = gain_set(args.baseline_gains, rows)
     return [
         Case(
             args.config,
@@ -313,13 +376,13 @@ def _label(row: dict) -> str:
     method = row["method"]
     if method.startswith("ppc:"):
         return f"ppc-{row['architecture']} {Path(method[4:]).stem}"
-    return f"{method}-{row['architecture']}"
+    return f"{row['law']}-{row['architecture']}"
 
 
 def _verdict(row: dict) -> str:
     if row["collision"]:
         return "COLLISION"
-    if _judged_by_funnel(row["method"]):
+    if row["judged_by_funnel"]:
         return "funnels held" if row["funnels_held"] else "funnel LOST"
     return "gaps within limits" if row["gaps_within_limits"] else "gap limits violated"
 
@@ -385,12 +448,8 @@ def plot(rows: list[dict], path: Path) -> None:
 
 
 def _held(row: dict) -> bool:
-    return row["funnels_held"] if _judged_by_funnel(row["method"]) else True
-
-
-def _judged_by_funnel(method: str) -> bool:
-    """PPC and the sampled-data funnel law prescribe a funnel; the other laws only gap limits."""
-    return method.startswith("ppc") or method == "sampled"
+    """PPC and laws with a prescribed funnel are held to it; the others only to gap limits."""
+    return row["funnels_held"] if row["judged_by_funnel"] else True
 
 
 def tune_baseline(args: argparse.Namespace) -> int:

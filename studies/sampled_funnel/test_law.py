@@ -1,4 +1,4 @@
-"""The sampled-data (zero-order-hold) funnel law and its sampling bound (sim.baseline)."""
+"""The sampled-data (zero-order-hold) funnel law study and its sampling bound."""
 
 import math
 
@@ -6,18 +6,18 @@ import numpy as np
 import pytest
 
 from ppc_embedded import load_config
-from ppc_embedded.cli import main
+from ppc_embedded.cli import build_parser, main
 from ppc_embedded.config import ConfigError
-from ppc_embedded.sim.baseline import (
-    LAWS,
-    PLEXE_GAINS,
+from ppc_embedded.sim.baseline import LAWS, PLEXE_GAINS, parse_gain_set
+from ppc_embedded.sim.compare import Case, cases_of, law_class, run_case
+from ppc_embedded.sim.models import build_plant
+from studies.sampled_funnel.law import (
+    DEFAULT_GAINS,
+    METHOD,
     SampledFunnel,
-    parse_gain_set,
     plant_sampling_bound,
     sampling_bound,
 )
-from ppc_embedded.sim.compare import Case, run_case
-from ppc_embedded.sim.models import build_plant
 from tests.conftest import CONFIG
 
 PF_100HZ = str(CONFIG / "paper_pf_100hz.yaml")
@@ -43,12 +43,14 @@ def three():
     return config.replace("simulation", initial={}, duration=5.0)
 
 
-def test_the_law_is_registered_with_its_default_gains(three):
+def test_the_study_is_not_in_the_product_but_compare_imports_it(three):
+    assert "sampled" not in LAWS and "sampled" not in PLEXE_GAINS
+    assert law_class(METHOD) is SampledFunnel and DEFAULT_GAINS == GAINS
     plant, _ = build_plant(three)
-    law = LAWS["sampled"](three, plant)
-    assert isinstance(law, SampledFunnel) and not law.cooperative and law.headway == 0.0
-    assert PLEXE_GAINS["sampled"] == GAINS
+    law = SampledFunnel(three, plant)
+    assert not law.cooperative and law.headway == 0.0
     assert (law.beta, law.lam, law.horizon, law.decay) == (8.0, 0.1, 1.0, 2.0)
+    assert SampledFunnel.prescribed_funnel(GAINS) == {"rho_inf": 0.1, "decay": 2.0}
 
 
 def test_two_samples_by_hand(three):
@@ -111,7 +113,7 @@ def test_gains_outside_the_design_are_refused(three, gains, message):
 )
 def test_a_bad_gain_set_names_the_key(data, message):
     with pytest.raises(ConfigError, match=f"^{message}"):
-        parse_gain_set(data, "g.yaml")
+        parse_gain_set(data, "g.yaml", {**PLEXE_GAINS, "sampled": DEFAULT_GAINS})
 
 
 def test_the_sampling_bound_by_hand():
@@ -166,7 +168,7 @@ def test_the_bound_refuses_bad_numbers(change):
 def _case(**gains) -> Case:
     law_gains = tuple({**GAINS, **gains}.items())
     return Case(
-        PF_100HZ, "sampled", "pf", 10, 100.0, 30.0, 10.0, 1, None, 30000.0, None, 0.15, law_gains
+        PF_100HZ, METHOD, "pf", 10, 100.0, 30.0, 10.0, 1, None, 30000.0, None, 0.15, law_gains
     )
 
 
@@ -180,8 +182,24 @@ def test_ten_followers_hold_the_funnel_and_break_without_the_prediction():
 
 
 def test_compare_runs_the_law_with_its_funnel_verdict(tmp_path, capsys):
-    argv = ["compare", PF_100HZ, "--vehicles", "3", "--methods", "sampled", "--rate", "100"]
+    argv = ["compare", PF_100HZ, "--vehicles", "3", "--methods", METHOD, "--rate", "100"]
     argv += ["--duration", "5", "--t-s", "2", "--jobs", "1", "--out", str(tmp_path)]
     assert main(argv) == 0
     table = capsys.readouterr().out
     assert "sampled-pf" in table and "funnels held" in table
+
+
+def test_a_gain_set_row_reaches_the_imported_law(tmp_path):
+    """``--baseline-gains FILE`` with a ``sampled:`` row: compare's rows include the study's."""
+    path = tmp_path / "gains.yaml"
+    path.write_text("sampled: {rho_inf: 0.2}\n")
+    argv = ["compare", PF_100HZ, "--vehicles", "3", "--methods", METHOD]
+    argv += ["--baseline-gains", str(path)]
+    (case,) = cases_of(build_parser(argv).parse_args(argv))
+    assert dict(case.law_gains)["rho_inf"] == 0.2 and dict(case.law_gains)["beta"] == 8.0
+
+
+def test_compare_refuses_what_it_cannot_import(capsys):
+    with pytest.raises(SystemExit):
+        main(["compare", PF_100HZ, "--methods", "studies.nothing:Law"])
+    assert "cannot import Law from studies.nothing" in capsys.readouterr().err

@@ -1,0 +1,1 @@
+"""Studies: designs measured and not adopted, kept runnable from a checkout (not shipped)."""

@@ -1,0 +1,1 @@
+"""The sampled-data funnel law study (README.md beside this file)."""
