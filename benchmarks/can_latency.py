@@ -11,7 +11,8 @@ frozen after start-up and kept out of the tick by :class:`bridges.service.NodeSe
    from 10 ms (p50, p99, max) and the node's overruns;
 3. capacity (plain process only): the most nodes one process serves at 100 Hz in real time (fed
    with range and speed frames at 100 Hz by a thread of the same process) with >= 99 % of the
-   ticks on time.
+   deadlines met. A deadline is met when that tick's command is out before the next deadline;
+   a tick that ran late (a catch-up) or a deadline the driver skipped is a missed deadline.
 
     python benchmarks/can_latency.py [--samples 2000] [--seconds 5] [--realtime 50] [--cpu N]
 
@@ -106,14 +107,35 @@ class Feeder:
         self.thread.join()
 
 
+class Deadlines:
+    """Wraps a node's tick: counts the ticks whose command was out before the next deadline."""
+
+    def __init__(self, node: CanNode) -> None:
+        self.driver = node.driver
+        self.tick = node.driver.on_tick
+        self.period = 1.0 / node.driver.rate_hz
+        self.met = 0
+        self.lateness: list[float] = []  # start of each tick after its deadline [s]
+        node.driver.on_tick = self
+
+    def __call__(self, k: int, t: float) -> None:
+        driver = self.driver
+        self.lateness.append(driver.lateness)
+        self.tick(k, t)
+        if driver.clock() - driver.ticker.deadline(k) < self.period:
+            self.met += 1
+
+
 def realtime(
     config: PlatoonConfig, seconds: float, service: bool = False
-) -> tuple[list[float], int, float, list[float]]:
+) -> tuple[list[float], int, int, int, list[float]]:
     """Run all of config's vehicles as real-time nodes on separate virtual buses for ``seconds``.
 
-    Returns the inter-arrival times of vehicle 1's commands, the total overruns, the fraction of
-    the expected commands that were sent and the lateness of vehicle 1's ticks [s]. ``service``:
-    each node reports its ticks to a :class:`NodeService` (GC kept out of the tick).
+    Returns the inter-arrival times of vehicle 1's commands, the deadlines the drivers skipped,
+    the deadlines due and those met (the tick's command out before the next deadline; a
+    skipped deadline or a late catch-up tick is missed), and the lateness of vehicle 1's ticks
+    [s]. ``service``: each node reports its ticks to a :class:`NodeService`
+    (GC kept out of the tick).
     """
     n = config.vehicles
     names = [channel() for _ in range(n)]
@@ -125,15 +147,7 @@ def realtime(
         CanNode(config, i, node_buses[i - 1], service=NodeService(period) if service else None)
         for i in range(1, n + 1)
     ]
-    lateness: list[float] = []
-    first = nodes[0]
-    tick = first.driver.on_tick
-
-    def timed_tick(k: int, t: float) -> None:
-        lateness.append(first.driver.lateness)
-        tick(k, t)
-
-    first.driver.on_tick = timed_tick
+    deadlines = [Deadlines(node) for node in nodes]
     probe = can.Notifier(  # vehicle 1's commands, time-stamped on arrival
         feed_buses[0], [lambda msg: arrivals.append(time.perf_counter())], timeout=0.1
     )
@@ -145,7 +159,9 @@ def realtime(
             time.sleep(seconds)
             for node in nodes:
                 node.driver.stop()
-            ticks = sum(node.ticks for node in nodes)
+            met = sum(d.met for d in deadlines)
+            # every deadline up to each node's last tick, the skipped ones included
+            due = sum(node.driver.ticker.tick + 1 for node in nodes)
             overruns = sum(node.driver.overruns for node in nodes)
     finally:
         probe.stop()
@@ -153,8 +169,7 @@ def realtime(
             node.stop()
         for bus in node_buses + feed_buses:
             bus.shutdown()
-    expected = n * seconds * config.rate_hz
-    return list(np.diff(arrivals)), overruns, (ticks - overruns) / expected, lateness
+    return list(np.diff(arrivals)), overruns, due, met, deadlines[0].lateness
 
 
 def percentiles(values_us: np.ndarray) -> str:
@@ -173,14 +188,14 @@ def measure(base: PlatoonConfig, args: argparse.Namespace, options: bool) -> Non
         + percentiles(lat)
     )
     one = base.replace("platoon", vehicles=1, rate_hz=100.0)
-    gaps, overruns, served, lateness = realtime(one, args.seconds, service=options)
+    gaps, overruns, due, met, lateness = realtime(one, args.seconds, service=options)
     late = np.array(lateness[1:]) * 1e6  # the first tick is due at start
     jitter = np.abs(np.array(gaps) - 0.01) * 1e6
     print(f"  tick lateness at 100 Hz (1 node, {len(late)} ticks): " + percentiles(late))
     print(
         f"  command inter-arrival jitter at 100 Hz ({len(gaps)} intervals): "
         + percentiles(jitter)
-        + f"; overruns {overruns}, commands {served:.1%}"
+        + f"; deadlines met {met} of {due}, skipped {overruns}"
     )
 
 
@@ -214,16 +229,19 @@ def main() -> int:
 
 
 def capacity(base: PlatoonConfig, seconds: float) -> None:
+    """The most nodes one process runs at 100 Hz with >= 99 % of the deadlines met."""
     best = 0
     for n in (1, 5, 10, 20, 40, 60, 80, 120):
         config = base.replace("platoon", vehicles=n, rate_hz=100.0)
-        _, overruns, served, _ = realtime(config, min(seconds, 3.0))
-        ok = served >= 0.99  # <= 1 % of the deadlines missed (the machine is shared)
-        print(f"  {n:4d} nodes at 100 Hz: overruns {overruns}, commands {served:.1%}")
-        if not ok:
+        _, skipped, due, met, _ = realtime(config, min(seconds, 3.0))
+        print(
+            f"  {n:4d} nodes at 100 Hz: deadlines met {met / due:.1%}, missed {due - met} of "
+            f"{due} (skipped by the drivers {skipped})"
+        )
+        if met < 0.99 * due:  # more than 1 % of the deadlines missed (the machine is shared)
             break
         best = n
-    print(f"  capacity: {best} vehicles served at 100 Hz in real time by one process")
+    print(f"  capacity: {best} nodes at 100 Hz with >= 99 % of their deadlines met, one process")
 
 
 if __name__ == "__main__":

@@ -76,6 +76,6 @@ simulation:
     noise: 0.01
     max_range: 8.0
 cooperative:
-  leader_speed: 1.0
+  leader_speed_weight: 1.0
   fallback: hold
   fallback_kp: 0.8

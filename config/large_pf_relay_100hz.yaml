@@ -22,13 +22,13 @@ velocity_funnel: {a: 2.0, b: 0.0, c: 3.472985374694357, decay: 0.1}
 gains: {kp: 0.0125, kv: 250000.0, ki: 80000.0}
 limits: {output: 30000.0, integral: 25000.0}
 cooperative:
-  leader_speed: 1.0
-  leader_accel: 1000.0
+  leader_speed_weight: 1.0
+  leader_accel_gain: 1000.0
   timeout: 3.0
   extrapolate: true
   fallback: hold
   fallback_kp: 20.0
-  leader_distance: 1.0
+  leader_distance_weight: 1.0
   max_distance_error: 1.0
 simulation:
   duration: 120.0

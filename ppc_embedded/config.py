@@ -17,16 +17,16 @@ from typing import Any
 
 import yaml
 
-from ppc_embedded.controller import (
+from ppc_embedded.controller import VehicleController
+from ppc_embedded.law import funnel_bounds
+from ppc_embedded.parameters import (
     ARCHITECTURES,
     FALLBACKS,
     MODES,
     Cooperation,
     Funnel,
-    VehicleController,
     VelocityFunnel,
 )
-from ppc_embedded.law import funnel_bounds
 
 __all__ = ["ConfigError", "Guards", "PlatoonConfig", "load_config", "parse_config", "read_yaml"]
 
@@ -61,23 +61,33 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "max_speed": 100.0,
         "funnel_clamp": 1.0e-3,
     },
-    # V2V feed-forward (not in the paper), see controller.Cooperation; absent = the paper's law
+    # V2V feed-forward (not in the paper), see parameters.Cooperation; absent = the paper's law
     "cooperative": {
-        "leader_speed": 0.0,  # weight of v_0 in v_d, [0, 1]
-        "predecessor_speed": 0.0,  # weight of v_{i-1} in v_d, [0, 1]; the two sum to <= 1
-        "leader_accel": 0.0,  # a_0 gain: kg on u (dynamic) or s on v_d (kinematic)
-        "predecessor_accel": 0.0,  # a_{i-1} gain, same units
+        "leader_speed_weight": 0.0,  # weight of v_0 in v_d, [0, 1]
+        "predecessor_speed_weight": 0.0,  # weight of v_{i-1} in v_d, [0, 1]; sum <= 1
+        "leader_accel_gain": 0.0,  # a_0 gain: kg on u (dynamic) or s on v_d (kinematic)
+        "predecessor_accel_gain": 0.0,  # a_{i-1} gain, same units
         "timeout": 0.5,  # s: older V2V information is lost -> fallback, flag V2V_LOST
         "extrapolate": True,  # the leader's speed brought to now: v_0 + a_0 * age
-        "fallback": "hold",  # hold | range_rate | none: the degraded mode, see Cooperation
+        "fallback": "hold",  # hold | range_rate: what replaces lost V2V, see Cooperation
         "fallback_kp": 20.0,  # hold: kp of the wide funnel (rho = 1) while degraded
         "recovery_time": 0.0,  # hold: min s of wide funnel after V2V returns (and |e| <= rho_inf)
         "range_rate_filter": 0.05,  # s, low-pass time constant of the range rate
         "fallback_filter": 1.0,  # s, low-pass of the fallback's predecessor speed estimate
         "max_accel": 20.0,  # m/s^2: larger received |a| is rejected (counts 0)
-        "leader_distance": 0.0,  # weight of the predecessor's distance error to the leader, [0, 1]
+        "leader_distance_weight": 0.0,  # of the predecessor's distance error to the leader, [0, 1]
         "max_distance_error": 1.0,  # m: the funnel takes up at most this of the received error
     },
+}
+#: keys renamed in 0.2 (issue 19: a weight is named as one) -> their new names
+RENAMED = {
+    "cooperative": {
+        "leader_speed": "leader_speed_weight",
+        "predecessor_speed": "predecessor_speed_weight",
+        "leader_accel": "leader_accel_gain",
+        "predecessor_accel": "predecessor_accel_gain",
+        "leader_distance": "leader_distance_weight",
+    }
 }
 OPTIONAL_SECTIONS = (
     "velocity_funnel",
@@ -254,6 +264,9 @@ class _Parser:
         """The section with defaults filled in; unknown or missing required keys raise."""
         given = self.mapping(data.get(name) or {}, name)
         schema = SCHEMA[name]
+        for old, new in RENAMED.get(name, {}).items():
+            if old in given:  # TRANSITIONAL (until the helpers' branches are merged): accepted
+                given = {**{k: v for k, v in given.items() if k != old}, new: given[old]}
         unknown = sorted(set(given) - set(schema), key=str)
         if unknown:
             raise self.error(f"{name}.{unknown[0]}", f"unknown key (allowed: {', '.join(schema)})")
@@ -445,13 +458,14 @@ class _Parser:
                 out[key] = self.number(value, where, gt=0)
             else:
                 out[key] = self.number(value, where, ge=0)
-        for key in ("leader_speed", "predecessor_speed", "leader_distance"):
+        for key in ("leader_speed_weight", "predecessor_speed_weight", "leader_distance_weight"):
             if out[key] > 1:
                 raise self.error(f"cooperative.{key}", f"must be <= 1, got {out[key]:g}")
-        if out["leader_distance"] and not (headway == 0.0 and architecture == "pf"):
+        if out["leader_distance_weight"] and not (headway == 0.0 and architecture == "pf"):
             raise self.error(
-                "cooperative.leader_distance", "needs architecture: pf and platoon.headway: 0"
-            )  # (its need of leader_speed > 0 is Cooperation's own check)
+                "cooperative.leader_distance_weight",
+                "needs architecture: pf and platoon.headway: 0",
+            )  # (its need of leader_speed_weight > 0 is Cooperation's own check)
         return self.build(Cooperation, "cooperative", out)
 
     def vehicle_overrides(self, value: Any, vehicles: int) -> dict[int, dict[str, Any]]:

@@ -77,6 +77,16 @@ def test_tracemalloc_would_see_a_leak(paper_pf):
     assert here > 1000 * 56
 
 
+def test_traced_growth_sees_what_the_package_keeps(paper_pf):
+    """conftest.traced_growth counts objects allocated by ppc_embedded's code and kept."""
+    from tests.conftest import traced_growth
+
+    kept = []
+    build = lambda: [paper_pf.controller(1) for _ in range(10)]  # noqa: E731
+    assert traced_growth(lambda: kept.extend(build()), warm=build) > 1000
+    assert traced_growth(build, warm=build) <= 0  # built and dropped: nothing kept
+
+
 BUILD_OPS = {
     "BUILD_LIST",
     "BUILD_TUPLE",
@@ -92,23 +102,36 @@ BUILD_OPS = {
 }
 
 
+def hot_path_functions():
+    """``step``, ``cooperate``, every method of every per-vehicle stage (the ``...Array`` twins
+    are the simulator's) but set-up, and the law functions they call."""
+    import inspect
+
+    from ppc_embedded import law, stages
+    from ppc_embedded.controller import VehicleController
+    from ppc_embedded.stages import degraded, funnels, inputs, limiter, v2v
+
+    functions = [VehicleController.step, VehicleController.cooperate, degraded.degraded_transition]
+    for module in (degraded, funnels, inputs, limiter, v2v):
+        for name, cls in inspect.getmembers(module, inspect.isclass):
+            if cls.__module__ != module.__name__ or name.endswith("Array"):
+                continue
+            functions += [
+                f
+                for key, f in vars(cls).items()
+                if inspect.isfunction(f) and key not in ("__init__", "reset")
+            ]
+    functions += [law.performance, law.funnel_term, law.integrated, law.low_pass]
+    functions += [law.extrapolated_speed, law.cooperative_feedforward, law.spacing_error]
+    assert stages.__doc__ and len(functions) > 15
+    return functions
+
+
 def test_hot_path_bytecode_builds_no_containers():
     """CPython's freelists hide short-lived tuples from tracemalloc, so check the bytecode too."""
     import dis
 
-    from ppc_embedded import law
-    from ppc_embedded.controller import VehicleController
-
-    for function in (
-        VehicleController.step,
-        VehicleController.cooperate,
-        VehicleController._feedforward,
-        VehicleController._integrate_odometry,
-        VehicleController._odometry_at,
-        law.performance,
-        law.funnel_term,
-        law.integrated,
-    ):
+    for function in hot_path_functions():
         ops = {ins.opname for ins in dis.get_instructions(function)}
         assert not ops & BUILD_OPS, f"{function.__qualname__} builds containers: {ops & BUILD_OPS}"
         called = {
@@ -116,4 +139,7 @@ def test_hot_path_bytecode_builds_no_containers():
             for ins in dis.get_instructions(function)
             if ins.opname in ("LOAD_GLOBAL", "LOAD_METHOD", "LOAD_ATTR")
         }
-        assert not called & {"list", "dict", "tuple", "set", "Status"}, called
+        assert not called & {"list", "dict", "tuple", "set", "Status"}, (
+            function.__qualname__,
+            called,
+        )

@@ -35,7 +35,7 @@ def test_status_bit_value():
 
 
 def test_leader_feedforward_adds_extrapolated_speed_to_v_d():
-    c = make(leader_speed=1.0, leader_accel=0.0)
+    c = make(leader_speed_weight=1.0, leader_accel_gain=0.0)
     c.cooperate(0.9, leader_speed=10.0, leader_accel=2.0)
     out = c.step(1.0, 4.5, None, None)
     term = 2.0 * funnel_term(0.5 / c.rho_p, c.rho_p, 3.8, 3.8)
@@ -45,7 +45,7 @@ def test_leader_feedforward_adds_extrapolated_speed_to_v_d():
 
 
 def test_without_extrapolation_the_received_speed_is_used_as_is():
-    c = make(leader_speed=1.0, extrapolate=False)
+    c = make(leader_speed_weight=1.0, extrapolate=False)
     c.cooperate(0.9, leader_speed=10.0, leader_accel=2.0)
     c.step(1.0, 4.0, None, None)
     assert c.v_ff == 10.0
@@ -62,8 +62,8 @@ def test_zero_gains_give_the_papers_law_exactly():
 
 
 def test_accel_feedforward_on_the_force_in_dynamic_mode():
-    c = make("dynamic", predecessor_speed=1.0, predecessor_accel=800.0)
-    plain = make("dynamic", predecessor_speed=1.0)
+    c = make("dynamic", predecessor_speed_weight=1.0, predecessor_accel_gain=800.0)
+    plain = make("dynamic", predecessor_speed_weight=1.0)
     for controller in (c, plain):
         controller.cooperate(0.0, predecessor_speed=3.0, predecessor_accel=1.5)
         controller.step(0.0, 4.0, None, 3.0)
@@ -81,7 +81,7 @@ def test_accel_feedforward_on_the_force_in_dynamic_mode():
 def test_lost_leader_falls_back_to_predecessor_then_range_rate_and_recovers():
     c = make(
         "dynamic",
-        leader_speed=1.0,
+        leader_speed_weight=1.0,
         timeout=0.5,
         range_rate_filter=0.0,
         fallback_filter=0.0,
@@ -105,7 +105,11 @@ def test_lost_leader_falls_back_to_predecessor_then_range_rate_and_recovers():
 
 def test_fallback_starts_from_the_last_value_and_low_passes_the_estimate():
     c = make(
-        "dynamic", predecessor_speed=1.0, timeout=0.05, fallback_filter=1.0, fallback="range_rate"
+        "dynamic",
+        predecessor_speed_weight=1.0,
+        timeout=0.05,
+        fallback_filter=1.0,
+        fallback="range_rate",
     )
     c.cooperate(0.0, predecessor_speed=10.0)
     c.step(0.0, 4.0, None, 9.0)
@@ -117,8 +121,8 @@ def test_fallback_starts_from_the_last_value_and_low_passes_the_estimate():
 def test_hold_fallback_widens_the_funnel_holds_v_ff_and_re_engages_on_recovery():
     c = make(
         "dynamic",
-        leader_speed=1.0,
-        leader_accel=500.0,
+        leader_speed_weight=1.0,
+        leader_accel_gain=500.0,
         timeout=0.5,
         fallback_kp=5.0,
         recovery_time=0.0,
@@ -149,7 +153,7 @@ def test_hold_fallback_widens_the_funnel_holds_v_ff_and_re_engages_on_recovery()
 
 
 def test_hold_fallback_keeps_the_wide_funnel_for_recovery_time_after_v2v_returns():
-    c = make("dynamic", leader_speed=1.0, timeout=0.5, fallback_kp=5.0, recovery_time=5.0)
+    c = make("dynamic", leader_speed_weight=1.0, timeout=0.5, fallback_kp=5.0, recovery_time=5.0)
     c.step(0.0, 4.1, None, 0.0)  # nothing received yet: degraded
     assert c.status & LOST and c.rho_p == 1.0
     for t in (1.0, 5.9):
@@ -174,7 +178,9 @@ def test_bd_degraded_drops_the_rear_term_and_takes_it_back_when_v2v_returns():
         architecture="bd",
         kp=2.0,
         mode="kinematic",
-        cooperation=Cooperation(leader_speed=1.0, timeout=0.5, fallback_kp=5.0, recovery_time=0.0),
+        cooperation=Cooperation(
+            leader_speed_weight=1.0, timeout=0.5, fallback_kp=5.0, recovery_time=0.0
+        ),
     )
     c.cooperate(0.0, leader_speed=10.0)
     c.step(0.0, 4.1, 4.3, None)
@@ -207,21 +213,25 @@ def test_bd_keeps_the_gaps_in_the_band_when_v2v_is_lost():
     assert result.gaps.min() > 3.0 and result.gaps.max() < 5.5  # band (0.2, 7.8) m
 
 
-def test_fallback_none_drops_the_feedforward():
-    c = make("dynamic", leader_speed=1.0, fallback="none")
-    c.step(0.0, 4.0, None, 5.0)  # never received
-    assert c.status & LOST and c.v_ff == 0.0
+def test_the_fallback_none_is_gone(paper_pf):
+    """No config needed it (issue 19): a lost term must be replaced by something defined."""
+    with pytest.raises(ValueError, match="fallback must be one of"):
+        Cooperation(leader_speed_weight=1.0, fallback="none")
+    with pytest.raises(
+        ConfigError, match=r"cooperative\.fallback: must be one of hold, range_rate"
+    ):
+        with_cooperative(paper_pf, leader_speed_weight=1.0, fallback="none")
 
 
 def test_unneeded_information_is_not_flagged():
-    c = make(predecessor_speed=1.0)
+    c = make(predecessor_speed_weight=1.0)
     c.cooperate(0.0, predecessor_speed=1.0)
     c.step(0.1, 4.0, None, None)  # no leader information ever: not needed
     assert not c.status & LOST
 
 
 def test_kinematic_range_rate_fallback_holds_without_a_speed_input():
-    c = make(predecessor_speed=1.0, timeout=0.1, fallback_filter=0.0, fallback="range_rate")
+    c = make(predecessor_speed_weight=1.0, timeout=0.1, fallback_filter=0.0, fallback="range_rate")
     c.cooperate(0.0, predecessor_speed=2.0)
     c.step(0.0, 4.0, None, None)
     c.step(0.5, 4.0, None, None)
@@ -243,7 +253,7 @@ def test_kinematic_range_rate_fallback_holds_without_a_speed_input():
     ],
 )
 def test_bad_messages_are_rejected_counted_and_change_nothing(args):
-    c = make(leader_speed=1.0)
+    c = make(leader_speed_weight=1.0)
     c.cooperate(0.0, leader_speed=3.0)
     c.cooperate(*args)
     assert c.v2v_rejected == 1
@@ -252,7 +262,7 @@ def test_bad_messages_are_rejected_counted_and_change_nothing(args):
 
 
 def test_future_stamped_information_is_discarded_and_does_not_block_newer_messages():
-    c = make(leader_speed=1.0, timeout=0.5)
+    c = make(leader_speed_weight=1.0, timeout=0.5)
     c.cooperate(1e9, leader_speed=30.0)  # a sender's clock far ahead
     c.step(1.0, 4.0, None, None)
     assert c.status & LOST
@@ -262,7 +272,7 @@ def test_future_stamped_information_is_discarded_and_does_not_block_newer_messag
 
 
 def test_late_message_does_not_overwrite_a_newer_one_and_bad_accel_counts_zero():
-    c = make(leader_speed=1.0)
+    c = make(leader_speed_weight=1.0)
     c.cooperate(1.0, leader_speed=3.0, leader_accel=1e6)
     c.cooperate(0.5, leader_speed=7.0)
     assert c.v2v_rejected == 1
@@ -272,7 +282,9 @@ def test_late_message_does_not_overwrite_a_newer_one_and_bad_accel_counts_zero()
 
 def test_cooperate_and_step_allocate_nothing():
     """(Their bytecode builds no containers: tests/test_allocation.py.)"""
-    c = make("dynamic", leader_speed=0.7, predecessor_speed=0.3, leader_accel=500.0)
+    c = make(
+        "dynamic", leader_speed_weight=0.7, predecessor_speed_weight=0.3, leader_accel_gain=500.0
+    )
 
     def run(t0, ticks):
         for k in range(ticks):
@@ -294,26 +306,30 @@ def test_section_absent_means_the_papers_law(paper_pf):
 
 
 def test_section_parsed_and_passed_to_every_controller(paper_pf):
-    config = with_cooperative(paper_pf, leader_speed=0.8, predecessor_speed=0.2, timeout=1.5)
-    assert config.cooperation == Cooperation(leader_speed=0.8, predecessor_speed=0.2, timeout=1.5)
+    config = with_cooperative(
+        paper_pf, leader_speed_weight=0.8, predecessor_speed_weight=0.2, timeout=1.5
+    )
+    assert config.cooperation == Cooperation(
+        leader_speed_weight=0.8, predecessor_speed_weight=0.2, timeout=1.5
+    )
     assert config.controller(3).cooperation is config.cooperation
 
 
 @pytest.mark.parametrize(
     ("values", "key", "reason"),
     [
-        ({"leader_speed": 1.5}, "cooperative.leader_speed", "must be <= 1"),
-        ({"leader_speed": -0.1}, "cooperative.leader_speed", "must be >= 0"),
+        ({"leader_speed_weight": 1.5}, "cooperative.leader_speed_weight", "must be <= 1"),
+        ({"leader_speed_weight": -0.1}, "cooperative.leader_speed_weight", "must be >= 0"),
         (
-            {"leader_speed": 0.7, "predecessor_speed": 0.7},
+            {"leader_speed_weight": 0.7, "predecessor_speed_weight": 0.7},
             "cooperative",
-            "predecessor_speed must be <= 1, got 1.4",
+            "predecessor_speed_weight must be <= 1, got 1.4",
         ),
         ({"timeout": 0}, "cooperative.timeout", "must be > 0"),
         ({"timeout": math.nan}, "cooperative.timeout", "finite"),
         ({"fallback": "brake"}, "cooperative.fallback", "must be one of"),
         ({"extrapolate": "yes"}, "cooperative.extrapolate", "true or false"),
-        ({"leader_accel": "x"}, "cooperative.leader_accel", "must be a number"),
+        ({"leader_accel_gain": "x"}, "cooperative.leader_accel_gain", "must be a number"),
         ({"lead_speed": 1.0}, "cooperative.lead_speed", "unknown key"),
     ],
 )
@@ -334,10 +350,10 @@ def test_batch_equals_vehicle_controllers_with_v2v(paper_pf, mode, architecture,
     config = with_cooperative(
         paper_pf.replace(mode=mode, architecture=architecture),
         fallback=fallback,
-        leader_speed=0.6,
-        predecessor_speed=0.4,
-        leader_accel=300.0,
-        predecessor_accel=100.0,
+        leader_speed_weight=0.6,
+        predecessor_speed_weight=0.4,
+        leader_accel_gain=300.0,
+        predecessor_accel_gain=100.0,
         timeout=0.05,
     )
     n = config.vehicles
@@ -416,7 +432,7 @@ def test_simulation_with_v2v_outage_flags_degrades_and_recovers(paper_pf):
 
     config = with_cooperative(
         paper_pf.replace(vehicles=3).replace("simulation", duration=6.0),
-        leader_speed=1.0,
+        leader_speed_weight=1.0,
         timeout=0.2,
     )
     v2v = V2VSpec(delay=0.05, lost_after=2.0, restored_at=4.0)
@@ -437,7 +453,7 @@ def test_v2v_section_in_the_yaml_is_used(paper_pf):
 
     config = with_cooperative(
         paper_pf.replace(vehicles=2).replace("simulation", duration=1.0, v2v={"lost_after": 0.0}),
-        leader_speed=1.0,
+        leader_speed_weight=1.0,
     )
     result = simulate(config, backend="batch", record_hz=100)
     assert ((result.flags & int(LOST)) != 0).all()  # never received

@@ -183,7 +183,12 @@ def test_batch_equals_vehicle_controllers_with_headway():
 
 
 def test_batch_equals_vehicle_controllers_with_headway_and_v2v_fallback():
-    co = {"leader_speed": 1.0, "leader_accel": 1000.0, "timeout": 0.05, "fallback_kp": 5.0}
+    co = {
+        "leader_speed_weight": 1.0,
+        "leader_accel_gain": 1000.0,
+        "timeout": 0.05,
+        "fallback_kp": 5.0,
+    }
     config = parse_config(document(headway=0.1, vehicles=6, cooperative=co))
     saw = assert_batch_matches_vehicles(config, steps=100, v2v=True)
     assert saw & 512  # V2V_LOST: the degraded mode (and its recovery) ran

@@ -13,7 +13,9 @@ def imported_after(statement: str) -> set[str]:
 
 
 def test_core_needs_only_the_standard_library_and_yaml():
-    modules = imported_after("import ppc_embedded, ppc_embedded.law, ppc_embedded.controller")
+    modules = imported_after(
+        "import ppc_embedded, ppc_embedded.law, ppc_embedded.controller, ppc_embedded.stages"
+    )
     assert not {m.split(".")[0] for m in modules} & set(FORBIDDEN)
 
 
@@ -24,8 +26,11 @@ def test_law_and_controller_import_only_the_standard_library():
     import ppc_embedded
 
     allowed = {"__future__", "math", "typing", "enum", "time", "collections", "dataclasses"}
-    for name in ("law.py", "controller.py"):
-        tree = ast.parse((Path(ppc_embedded.__file__).parent / name).read_text())
+    package = Path(ppc_embedded.__file__).parent
+    core = ["law.py", "controller.py", "parameters.py", "status.py"]
+    core += [f"stages/{path.name}" for path in (package / "stages").glob("*.py")]
+    for name in core:
+        tree = ast.parse((package / name).read_text())
         for node in ast.walk(tree):
             if isinstance(node, ast.Import):
                 roots = {alias.name.split(".")[0] for alias in node.names}

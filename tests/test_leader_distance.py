@@ -19,7 +19,12 @@ LOST = Status.V2V_LOST
 
 
 def make(beta=1.0, **cooperation):
-    values = {"leader_speed": 1.0, "timeout": 0.5, "leader_distance": beta, **cooperation}
+    values = {
+        "leader_speed_weight": 1.0,
+        "timeout": 0.5,
+        "leader_distance_weight": beta,
+        **cooperation,
+    }
     return VehicleController(FRONT, kp=2.0, kv=100.0, cooperation=Cooperation(**values))
 
 
@@ -38,6 +43,20 @@ def test_received_distance_error_joins_the_gap_error_and_is_broadcast():
     assert c.e_p == pytest.approx(0.1 + 0.5 * 0.3, abs=1e-12)
     assert c.distance_error == pytest.approx(0.1 + 0.3, abs=1e-12)  # E_i, for the follower
     assert not c.status & LOST
+
+
+def test_a_bad_first_sample_does_not_poison_the_odometry():
+    """Regression (found by the property test with cooperation, issue 19): when the first tick
+    was a safe command (a dropped gap), the odometry's first step took the gap change from NaN
+    and every output after it was NaN (at N = 150 with 5 % dropout: 132 NaN commands at 0.01 s)."""
+    c = make()
+    c.cooperate(0.0, leader_speed=10.0, predecessor_distance=0.3)
+    assert c.step(0.0, math.nan, None, 10.0) == 0.0 and c.status & Status.NOT_ENGAGED
+    for k in range(1, 5):
+        c.cooperate(0.01 * k, leader_speed=10.0)
+        assert math.isfinite(c.step(0.01 * k, 4.1, None, 10.0))
+        assert math.isfinite(c.distance_error) and not c.status & LOST
+    assert c.distance_error == pytest.approx(0.1 + 0.3, abs=1e-12)  # W started at the 2nd tick
 
 
 def test_odometry_brings_the_received_value_to_now():
@@ -125,11 +144,17 @@ def test_distance_and_odometry_allocate_nothing():
 @pytest.mark.parametrize(
     ("change", "reason"),
     [
-        ({"cooperative": {"leader_speed": 1.0, "leader_distance": 1.5}}, "must be <= 1"),
-        ({"cooperative": {"leader_speed": 0.0, "leader_accel": 0.0}}, "leader_speed > 0"),
+        (
+            {"cooperative": {"leader_speed_weight": 1.0, "leader_distance_weight": 1.5}},
+            "must be <= 1",
+        ),
+        (
+            {"cooperative": {"leader_speed_weight": 0.0, "leader_accel_gain": 0.0}},
+            "leader_speed_weight > 0",
+        ),
         ({"platoon": {"architecture": "bd"}}, "needs architecture: pf"),
         ({"platoon": {"headway": 0.03}, "guards": {"max_speed": 30.0}}, "needs architecture: pf"),
-        ({"cooperative": {"leader_speed": 1.0, "max_distance_error": 0}}, "must be > 0"),
+        ({"cooperative": {"leader_speed_weight": 1.0, "max_distance_error": 0}}, "must be > 0"),
     ],
 )
 def test_config_errors(change, reason):
@@ -174,7 +199,7 @@ def test_relay_makes_e_ss_invariant_to_n():
         for n in (5, 40):
             config = relay_config(n, duration=40.0)
             data = copy.deepcopy(dict(config.raw))
-            data["cooperative"]["leader_distance"] = beta
+            data["cooperative"]["leader_distance_weight"] = beta
             data["gains"]["ki"] = 0.0  # the relay alone (the integral takes the bias over too)
             result = simulate(parse_config(data, "x.yaml"), backend="batch", record_hz=10)
             assert result.metrics.funnel_held.all()
@@ -184,7 +209,7 @@ def test_relay_makes_e_ss_invariant_to_n():
 
 
 def test_kinematic_mode_uses_the_speed_input_and_loses_the_distance_without_it():
-    values = {"leader_speed": 1.0, "timeout": 0.5, "leader_distance": 1.0}
+    values = {"leader_speed_weight": 1.0, "timeout": 0.5, "leader_distance_weight": 1.0}
     c = VehicleController(
         FRONT, kp=2.0, mode="kinematic", input_timeout=0.05, cooperation=Cooperation(**values)
     )

@@ -287,8 +287,7 @@ def _simulate_accurate(config, spec, plant, record_hz, t_s, progress) -> Simulat
     from scipy.integrate import solve_ivp
 
     n = config.vehicles
-    law = BatchController(config)
-    law.rate_limit = None  # a rate limit needs a sample period; none in continuous time
+    law = BatchController(config, rate_limit=False)  # continuous time has no sample period
     leader = plant.leader
     followers = plant.followers
     y0 = np.concatenate([plant.p, plant.v[1:]])
@@ -348,7 +347,7 @@ def _ideal_v2v(law: BatchController, t: float, leader, speeds: np.ndarray) -> No
     h = 1e-4
     accel = (leader.speed(t + h) - leader.speed(max(t - h, 0.0))) / (t + h - max(t - h, 0.0))
     predecessor = np.concatenate([[leader.speed(t)], speeds[:-1]])
-    law.leader_stamp[:] = law.predecessor_stamp[:] = -np.inf  # solver stages may go back
+    law.forget_v2v_stamps()  # solver stages may go back
     law.cooperate(t, leader_speed=leader.speed(t), leader_accel=accel)
     law.cooperate(t, predecessor_speed=predecessor)
 
