@@ -102,6 +102,7 @@ class VehicleController:
         "_rear_desired",
         "_kinematic",
         "_reads_speed",
+        "_rear_shares_rho",
         "_fallback_kp",
         # state
         "_engaged",
@@ -206,6 +207,9 @@ class VehicleController:
         self._front_desired = front.desired_gap
         self._front_headway = front.headway
         self._rear_desired = rear.desired_gap if rear is not None else 0.0
+        self._rear_shares_rho = rear is not None and self._rear_funnel.shares_rho(
+            self._front_funnel
+        )
         self._kinematic = mode == "kinematic"
         # kinematic mode's speed input is optional: read where the cooperation needs it (the
         # distance relay's odometry, the range-rate fallback)
@@ -330,11 +334,16 @@ class VehicleController:
             e_p = v2v.funnel_error  # with the relayed distance error, unless degraded
         tau = t - self._t0
         # 3. the position funnel(s) -> v_d, eqs. (v_d_predecessor_f), (v_d_bidirectional)
-        v_d = self._front_funnel.term(tau, e_p, degraded)
-        flags |= self._front_funnel.hit
-        if self._rear_funnel is not None and not degraded:  # degraded: the gap ahead alone
-            v_d -= self._rear_funnel.term(tau, rear_gap - self._rear_desired, False)
-            flags |= self._rear_funnel.hit
+        front = self._front_funnel
+        rho = 1.0 if degraded else front.rho_at(tau)  # degraded: the whole band
+        v_d = front.term(rho, e_p)
+        flags |= front.hit
+        rear = self._rear_funnel
+        if rear is not None and not degraded:  # degraded: the gap ahead alone
+            if not self._rear_shares_rho:
+                rho = rear.rho_at(tau)
+            v_d -= rear.term(rho, rear_gap - self._rear_desired)
+            flags |= rear.hit
         if v2v is None:
             v_d *= self.kp
         else:  # + the feed-forward; at a switch of the law v_d goes on from its last value

@@ -132,7 +132,7 @@ class BatchController:
             e_p = v2v.funnel_error
         tau = t - self.t0
         # 3. the position funnel(s) -> v_d
-        term = self.front.term(tau, e_p, wide)
+        term = self.front.term(self.front.rho_at(tau, wide), e_p)
         violated = self.front.hit
         if self.bidirectional:
             if rear_gaps is None and wide is None:  # the follower's front term itself
@@ -140,7 +140,7 @@ class BatchController:
             else:
                 rear = front_gaps if rear_gaps is None else _shift_in(rear_gaps)
                 own_tau = _shift_in(np.broadcast_to(tau, (self.n,)))
-                rear_term = self.rear.term(own_tau, rear - self.desired)
+                rear_term = self.rear.term(self.rear.rho_at(own_tau), rear - self.desired)
                 rear_hit = self.rear.hit
                 if wide is not None:  # degraded: PF, the gap ahead alone
                     own_wide = _shift_in(wide)

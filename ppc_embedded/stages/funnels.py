@@ -33,8 +33,8 @@ __all__ = [
 
 
 class PositionFunnelStage:
-    """One gap's position funnel; ``term(tau, e, wide)`` with ``tau`` the time since the funnels
-    (re)started and ``wide`` the degraded mode's whole band (``rho = 1``)."""
+    """One gap's position funnel: ``term(rho, e)`` with ``rho = rho_at(tau)``, ``tau`` the time
+    since the funnels (re)started (computed once per tick for the funnels that share it)."""
 
     __slots__ = (
         "m_lower",
@@ -64,10 +64,18 @@ class PositionFunnelStage:
         self.rho = 1.0
         self.hit = 0
 
-    def term(self, tau: float, e: float, wide: bool) -> float:
-        """``rho^-1 r(xi) eps(xi)`` of ``xi = e / rho(tau)`` clamped inside ``(-m_lower,
-        m_upper)``; ``hit`` is ``FUNNEL_VIOLATION`` if it was clamped, else 0."""
-        rho = 1.0 if wide else performance(tau, 1.0, self.floor, self.decay)
+    def rho_at(self, tau: float) -> float:
+        """eq. (performance_functions), ``tau`` the time since the funnels (re)started."""
+        return performance(tau, 1.0, self.floor, self.decay)
+
+    def shares_rho(self, other: PositionFunnelStage) -> bool:
+        """Whether ``other`` has the same rho(t) (the same floor and decay)."""
+        return (self.floor, self.decay) == (other.floor, other.decay)
+
+    def term(self, rho: float, e: float) -> float:
+        """``rho^-1 r(xi) eps(xi)`` of ``xi = e / rho`` clamped inside ``(-m_lower, m_upper)``,
+        ``rho`` this tick's normalised performance function (:meth:`rho_at`, or 1 for the
+        degraded mode's whole band); ``hit`` is ``FUNNEL_VIOLATION`` if it was clamped, else 0."""
         xi = e / rho
         hit = 0
         if xi >= self.xi_max:
@@ -179,11 +187,13 @@ class PositionFunnelStageArray:
         self.rho = self.xp.ones(self.n)
         self.hit = self.xp.zeros(self.n, dtype=bool)
 
-    def term(self, tau: Any, e: Any, wide: Any = None) -> Any:
+    def rho_at(self, tau: Any, wide: Any = None) -> Any:
+        """As :meth:`PositionFunnelStage.rho_at`, 1 where ``wide`` (the degraded mode)."""
+        rho = performance(tau, 1.0, self.floor, self.decay, xp=self.xp)
+        return rho if wide is None else self.xp.where(wide, 1.0, rho)
+
+    def term(self, rho: Any, e: Any) -> Any:
         xp = self.xp
-        rho = performance(tau, 1.0, self.floor, self.decay, xp=xp)
-        if wide is not None:
-            rho = xp.where(wide, 1.0, rho)
         raw = e / rho
         self.hit = (raw >= self.xi_max) | (raw <= self.xi_min)
         self.xi = xp.minimum(xp.maximum(raw, self.xi_min), self.xi_max)
