@@ -5,26 +5,137 @@
 signing that rejects unsigned and badly signed input, a lock so that the tick thread and the
 receive thread can share it, and a receive call that never raises on bad bytes: garbage,
 CRC errors and rejected signatures are counted (:attr:`Link.bad_data`,
-:attr:`Link.bad_signature`) and logged at a limited rate.
+:attr:`Link.bad_signature`) and logged at a limited rate. ``tlog=PATH`` records every message
+received and sent, in the telemetry-log format of MAVProxy and Mission Planner (8-byte
+big-endian Unix time in microseconds, then the frame as on the wire).
+
+``tcp:HOST:PORT`` is :class:`TcpClient`, not pymavlink's ``mavtcp``: a node may start before
+its autopilot listens (ArduPilot SITL opens SERIAL1 only once it boots) and the autopilot may
+restart under it. ``mavtcp`` gives up after 6 blocking one-second attempts, reconnects inside
+``send`` (blocking the tick thread for seconds) and keeps selecting on the closed socket after
+a reconnect. :class:`TcpClient` never blocks: it connects without waiting, retries every
+:data:`RECONNECT_PERIOD` s from the receive side, drops what is sent while it is down, and
+starts parsing afresh on every new connection.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import logging
 import select
+import socket
 import struct
 import threading
 import time
 from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import BinaryIO
 
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-__all__ = ["Link", "wait_any"]
+__all__ = ["RECONNECT_PERIOD", "Link", "TcpClient", "wait_any"]
 
 log = logging.getLogger(__name__)
 _LOG_EVERY = 5.0  # s between two "bad data" log lines
+RECONNECT_PERIOD = 0.5  # s between two connection attempts of a TcpClient
+_IN_PROGRESS = {errno.EINPROGRESS, errno.EWOULDBLOCK, errno.EALREADY}
+
+
+class TcpClient(mavutil.mavfile):
+    """A MAVLink TCP client that connects, and reconnects, without ever blocking.
+
+    ``fd`` is the connected socket's descriptor (select() on it) or None while there is none
+    (:func:`wait_any` then polls). :attr:`connects` counts the connections made, so a caller
+    can tell that the peer went away and came back (:attr:`Link.connects`).
+    """
+
+    def __init__(self, device: str, *, source_system: int, source_component: int) -> None:
+        host, _, port = device.rpartition(":")
+        if not host or not port.isdigit():
+            raise ValueError(f"TCP address must be HOST:PORT, got {device!r}")
+        self.destination = (host, int(port))
+        self.port: socket.socket | None = None  # connected
+        self._pending: socket.socket | None = None  # connect() in progress
+        self._next_attempt = 0.0
+        self.connects = 0
+        super().__init__(
+            None, f"tcp:{device}", source_system=source_system, source_component=source_component
+        )
+        self._attempt()
+
+    def _attempt(self) -> None:
+        """Start a connection, or finish the one in progress; never waits."""
+        if self._pending is None:
+            now = time.monotonic()
+            if now < self._next_attempt:
+                return
+            self._next_attempt = now + RECONNECT_PERIOD
+            sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            sock.setblocking(False)
+            code = sock.connect_ex(self.destination)
+            if code not in (0, *_IN_PROGRESS):
+                sock.close()
+                return
+            self._pending = sock
+        sock = self._pending
+        _, writable, _ = select.select([], [sock], [], 0)
+        if not writable:
+            return  # still connecting
+        self._pending = None
+        if sock.getsockopt(socket.SOL_SOCKET, socket.SO_ERROR):
+            sock.close()
+            return
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.port, self.fd = sock, sock.fileno()
+        self.connects += 1
+        mav = self.mav  # a new stream: nothing of the old one's last frame
+        mav.buf, mav.buf_index = bytearray(), 0
+        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+
+    def _drop(self) -> None:
+        if self.port is not None:
+            with contextlib.suppress(OSError):
+                self.port.close()
+        self.port, self.fd = None, None
+
+    @property
+    def connected(self) -> bool:
+        return self.port is not None
+
+    def recv(self, n: int | None = None) -> bytes:
+        if self.port is None:
+            self._attempt()
+            if self.port is None:
+                return b""
+        try:
+            data = self.port.recv(n or self.mav.bytes_needed() or 1)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError:
+            self._drop()
+            return b""
+        if not data:  # the peer closed: reconnect on a later call
+            self._drop()
+        return data
+
+    def write(self, buf: bytes) -> None:
+        """Send ``buf`` or drop it (not connected, or the socket buffer is full)."""
+        if self.port is None:
+            return
+        try:
+            self.port.send(buf)
+        except (BlockingIOError, InterruptedError):
+            pass
+        except OSError:
+            self._drop()
+
+    def close(self) -> None:
+        self._drop()
+        if self._pending is not None:
+            self._pending.close()
+            self._pending = None
 
 
 class Link:
@@ -38,16 +149,24 @@ class Link:
         source_component: int,
         baud: int = 115200,
         signing_key: bytes | None = None,
+        tlog: str | Path | None = None,
     ) -> None:
         self.url = url
-        self.conn = mavutil.mavlink_connection(
-            url,
-            baud=baud,
-            source_system=source_system,
-            source_component=source_component,
-            dialect="ardupilotmega",
-            autoreconnect=True,
-        )
+        if url.startswith("tcp:"):
+            self.conn = TcpClient(
+                url.removeprefix("tcp:"),
+                source_system=source_system,
+                source_component=source_component,
+            )
+        else:
+            self.conn = mavutil.mavlink_connection(
+                url,
+                baud=baud,
+                source_system=source_system,
+                source_component=source_component,
+                dialect="ardupilotmega",
+                autoreconnect=True,
+            )
         if self.conn.WIRE_PROTOCOL_VERSION != "2.0":
             raise RuntimeError("pymavlink loaded MAVLink 1; import bridges.mavlink first")
         self._datagrams = isinstance(self.conn, mavutil.mavudp)
@@ -60,6 +179,14 @@ class Link:
         self.bad_signature = 0  #: frames rejected by signing (unsigned or wrong key)
         self._lock = threading.Lock()
         self._last_log = -float("inf")
+        self._tlog: BinaryIO | None = None
+        if tlog is not None:
+            self._tlog = open(tlog, "wb")  # noqa: SIM115 (closed by close())
+
+    @property
+    def connects(self) -> int:
+        """Connections made so far (TCP; other transports: 1)."""
+        return getattr(self.conn, "connects", 1)
 
     @property
     def fileno(self) -> int | None:
@@ -73,11 +200,18 @@ class Link:
     def send(self, msg: mavlink.MAVLink_message) -> None:
         with self._lock:
             self.conn.mav.send(msg)
+            self._record(msg.get_msgbuf())
 
     def forward(self, frame: bytes) -> None:
         """Write an already packed frame unchanged (routing: source ids and signature kept)."""
         with self._lock:
             self.conn.write(frame)
+            self._record(frame)
+
+    def _record(self, frame: bytes | bytearray) -> None:
+        """One tlog entry (caller holds the lock)."""
+        if self._tlog is not None:
+            self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(frame))
 
     def wait(self, timeout: float) -> bool:
         """Block up to ``timeout`` s for input; True if some may be readable."""
@@ -92,6 +226,9 @@ class Link:
                 return
             for msg in batch:
                 if msg.get_type() != "BAD_DATA":
+                    if self._tlog is not None:
+                        with self._lock:
+                            self._record(msg.get_msgbuf())
                     yield msg
                     continue
                 reason = getattr(msg, "reason", "")
@@ -151,6 +288,9 @@ class Link:
     def close(self) -> None:
         with self._lock, contextlib.suppress(OSError):
             self.conn.close()
+            if self._tlog is not None:
+                self._tlog.close()
+                self._tlog = None
 
 
 def wait_any(links: Sequence[Link], timeout: float) -> bool:
