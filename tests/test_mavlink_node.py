@@ -1,9 +1,14 @@
 """The MAVLink node's pure parts: options, the input rates a config needs, its CSV rows, and
-its V2V distance relay against a recording controller (no plant, nothing sent on a socket)."""
+its V2V distance relay against a recording controller (no plant, nothing sent on a socket).
+
+Messages reach the node as its receive thread hands them over (``node._handle``); V2V reaches the
+controller when the tick thread drains the inbox (:func:`drain`, or a tick)."""
 
 from __future__ import annotations
 
 import math
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -11,6 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 import bridges.mavlink  # noqa: F401  (MAVLink 2 before pymavlink loads)
 from bridges.mavlink import node as node_module
+from bridges.mavlink import v2v as v2v_module
 from bridges.mavlink.node import (
     STATES,
     MavlinkNode,
@@ -19,7 +25,8 @@ from bridges.mavlink.node import (
     TickRecord,
     required_input_rates,
 )
-from bridges.mavlink.protocol import GUIDED, distance_message
+from bridges.mavlink.protocol import GUIDED, distance_message, v2v_message
+from bridges.mavlink.v2v import V2VInbox, V2VSample
 from ppc_embedded import PlatoonConfig, load_config
 from ppc_embedded.config import ConfigError
 from ppc_embedded.controller import Cooperation
@@ -151,30 +158,40 @@ def debug_vect(src: int, name: str, x: float, stamp_us: int = 1_500_000):
     return received(src, mavlink.MAVLink_debug_vect_message(name.encode(), stamp_us, x, 0, 0))
 
 
+def drain(node: MavlinkNode) -> None:
+    """What the tick thread does with V2V before its step."""
+    node.inbox.deliver(node.controller, node.inbox.take())
+
+
 def test_node_feeds_the_predecessor_distance(relay_node):
     node = relay_node()
     assert node.relays_distance
     node._handle(received(PREDECESSOR, distance_message(1_500_000, -0.125)))
-    assert node.controller.distances() == [(1.5, -0.125)]  # lock-step: the stamp is plant time
+    assert node.controller.distances() == []  # not on the receive thread ...
+    drain(node)
+    assert node.controller.distances() == [(1.5, -0.125)]  # ... lock-step: plant time
     node._handle(debug_vect(LEADER, "PPC_DIST", 0.0))  # not this node's predecessor
     node._handle(debug_vect(OWN, "PPC_DIST", 0.0))  # its own autopilot's
     node._handle(debug_vect(PREDECESSOR, "OTHER", 0.3))  # another debug vector
+    drain(node)
     assert node.controller.distances() == [(1.5, -0.125)] and node.v2v_distances == 1
     for bad in (math.inf, math.nan):  # to the controller, which rejects (inf) or ignores them
         node._handle(debug_vect(PREDECESSOR, "PPC_DIST", bad, stamp_us=1_600_000))
+    drain(node)
     assert [d for _, d in node.controller.distances()[1:]] == [
         math.inf,
         pytest.approx(math.nan, nan_ok=True),
     ]
     assert node.v2v_distances == 1  # ... and are not kept for a re-feed
     node.controller.reset()
-    node._cooperate()  # after the controller's reset at engagement: the stored value again
+    node.inbox.redeliver(node.controller)  # after the reset at engagement: the stored value
     assert node.controller.distances() == [(1.5, -0.125)]
 
 
 def test_follower_one_takes_the_leaders_distance(relay_node):
     node = relay_node(v2v_predecessor=LEADER)
     node._handle(received(LEADER, distance_message(2_000_000, 0.0)))
+    drain(node)
     assert node.controller.distances() == [(2.0, 0.0)]
 
 
@@ -182,25 +199,40 @@ def test_node_reads_no_distance_without_leader_distance(relay_node):
     node = relay_node(leader_distance=0.0)
     assert not node.relays_distance
     node._handle(received(PREDECESSOR, distance_message(1_500_000, -0.125)))
-    node._cooperate()
+    drain(node)
+    node.inbox.redeliver(node.controller)
     assert node.controller.distances() == [] and node.v2v_distances == 0
 
 
 def test_realtime_distance_stamp_in_the_node_clock(relay_node, monkeypatch):
     node = relay_node(clock="realtime")
-    monkeypatch.setattr(node_module.time, "time", lambda: 1000.0)  # the sender's Unix clock
+    monkeypatch.setattr(v2v_module.time, "time", lambda: 1000.0)  # the sender's Unix clock
     node._handle(received(PREDECESSOR, distance_message(999_800_000, 0.05)))  # sent 0.2 s ago
+    drain(node)
     [(stamp, value)] = node.controller.distances()
     assert stamp == pytest.approx(node.driver.now() - 0.2) and value == pytest.approx(0.05)
 
 
+def heartbeat(mode: int = GUIDED, armed: bool = True):
+    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
+    return mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_GROUND_ROVER, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base, mode, 4, 3
+    )
+
+
+def from_autopilot(msg):
+    data = msg.pack(mavlink.MAVLink(None, OWN, mavlink.MAV_COMP_ID_AUTOPILOT1))
+    return mavlink.MAVLink(None).parse_char(data)
+
+
 def active_tick(node: MavlinkNode, t: float = 0.02) -> list:
     """One tick of an engaged node (armed in GUIDED, inputs fresh); the messages it sent."""
-    node.target_system, node.autopilot_type, node.custom_mode = OWN, 3, GUIDED
-    node.armed, node.last_heartbeat, node.engaged_at = True, 0.0, 0.0
+    node._handle(from_autopilot(heartbeat()))
+    node.engaged_at = 0.0
     node.inputs.update("front", 0.2, t)
     node.inputs.update("speed", 0.3, t)
-    node.position = 1.0
+    node.own = node_module._Own(position=1.0)
     node.sent.clear()
     node._tick(1, t)
     return node.sent
@@ -232,3 +264,61 @@ def test_node_sends_no_distance_unless_enabled_and_computed(
     kinds = [m.get_type() for m in active_tick(node)]
     assert "DEBUG_VECT" not in kinds and "SET_POSITION_TARGET_LOCAL_NED" in kinds
     assert ("LOCAL_POSITION_NED_COV" in kinds) == options.get("v2v_broadcast", True)
+
+
+def test_v2v_reaches_the_controller_only_on_the_tick_thread():
+    """Issue 18 item 4: a receive thread hammers the node with V2V states while its tick thread
+    runs in real time. Every ``cooperate`` call runs on the tick thread (which also runs
+    ``step``), in the order the states arrived, none lost, none twice, none rejected."""
+    config = ROBOTS.replace("cooperative", leader_speed=1.0)
+    options = NodeOptions(
+        vehicle=2, url="udpout:127.0.0.1:9", v2v_leader=LEADER, v2v_predecessor=PREDECESSOR
+    )
+    node = MavlinkNode(config, options)
+    node.link.send = lambda msg: None
+    calls: list[tuple[str, float]] = []
+
+    class Recording:  # the real controller, its cooperate calls recorded with their thread
+        def __init__(self, controller) -> None:
+            self.controller = controller
+
+        def __getattr__(self, name: str):
+            return getattr(self.controller, name)
+
+        def cooperate(self, stamp: float, **values: float) -> None:
+            calls.append((threading.current_thread().name, values["leader_speed"]))
+            self.controller.cooperate(stamp, **values)
+
+    node.controller = Recording(node.controller)
+    count = 2000
+    speeds = [k / 8192 for k in range(count)]  # exact in the message's float32
+
+    def hammer() -> None:  # ~1 kHz: 20 states per 50 Hz tick, inside the inbox's bound
+        for v in speeds:  # each stamped when sent, as a sender does
+            node._handle(received(LEADER, v2v_message(round(time.time() * 1e6), 0.0, v, 0.0)))
+            time.sleep(0.001)
+
+    node.driver.start()  # the tick thread, at the config's 50 Hz
+    try:
+        receiver = threading.Thread(target=hammer, name="receive")
+        receiver.start()
+        receiver.join(30.0)
+        end = time.monotonic() + 10.0
+        while node.v2v_received < count and time.monotonic() < end:
+            time.sleep(0.01)
+    finally:
+        node.driver.stop()
+        node.close()
+    assert {name for name, _ in calls} == {"mavlink-node-tick"}, "cooperate off the tick thread"
+    assert [v for _, v in calls] == speeds  # in order, none lost, none twice
+    assert node.inbox.dropped == 0 and node.controller.v2v_rejected == 0
+
+
+def test_the_inbox_is_bounded_and_counts_what_it_drops():
+    """A tick that stalls loses the oldest V2V samples, never memory; the newest survive."""
+    inbox = V2VInbox(size=4)
+    for k in range(10):
+        inbox.post(V2VSample("leader", float(k), speed=0.1 * k))
+    samples = inbox.take()
+    assert [s.stamp for s in samples] == [6.0, 7.0, 8.0, 9.0]
+    assert (inbox.posted, inbox.dropped) == (10, 6) and inbox.take() == []

@@ -9,8 +9,10 @@ Tick k (real time: absolute deadlines of the monotonic clock at ``rate_hz``; loc
 the controller as ``None``; the controller holds the last valid value for ``guards.input_timeout``
 and then outputs ``guards.safe_command`` with ``INPUT_TIMEOUT`` set, and recovers by itself when
 inputs return. Before engaging, the measured gaps must satisfy Assumption A1 and eq. (pp_t_zero)
-(:meth:`~ppc_embedded.PlatoonConfig.check_initial_gaps`); otherwise the node sends the safe
-command, reports ``State = refused`` and logs why. Every tick sends a ``Command``;
+(:class:`bridges.supervisor.EngageGate`, the MAVLink node's rule); otherwise the node sends the
+safe command, reports ``State = refused`` and logs why, once per kind of reason. Unlike the
+MAVLink node it latches no fault (no operator frame in the DBC to clear it: see
+:mod:`bridges.supervisor`). Every tick sends a ``Command``;
 ``ControllerStatus`` is sent at ``status_rate_hz`` with the OR of the flags and the minimum
 funnel margin since the previous status frame (no event is lost to decimation); ``Heartbeat``
 at 10 Hz.
@@ -50,6 +52,7 @@ from bridges.runtime import (
     startup_check,
 )
 from bridges.service import NodeService, add_realtime_arguments, apply_realtime
+from bridges.supervisor import EngageGate
 from ppc_embedded import PlatoonConfig, Status, load_config
 
 __all__ = ["CanNode", "add_arguments", "run"]
@@ -106,7 +109,7 @@ class CanNode:
             else RealTimeDriver(rate, self._tick, clock=clock, name=f"ppc-node-{vehicle}")
         )
         self.state = NodeState.WAITING
-        self.refusal: list[str] = []  #: why the node refuses to engage (empty otherwise)
+        self.gate = EngageGate(config, vehicle, self._refusing)
         self.ticks = 0  #: ticks run
         self.tx_errors = 0  #: frames the bus failed to send
         self.callback_errors = 0  #: exceptions caught in the receive path (logged)
@@ -217,18 +220,23 @@ class CanNode:
         if self.service is not None:
             self.service.tick(self.driver.lateness)
 
+    @property
+    def refusal(self) -> list[str]:
+        """Why the node refused to engage at its last check (empty: it passed)."""
+        return self.gate.problems
+
     def _refuse(self, front: float | None, rear: float | None) -> bool:
-        """Check A1 / eq. (pp_t_zero) on the measured gaps; True (and log once) if it fails."""
-        problems = self.config.check_vehicle_gaps(self.vehicle, front, rear)
-        if problems != self.refusal:
-            if problems:
-                log.warning("node %d refuses to engage: %s", self.vehicle, "; ".join(problems))
-            else:
-                log.info("node %d: Assumption A1 holds, engaging", self.vehicle)
-        self.refusal = problems
-        if problems:
+        """The engage gate on the measured gaps; True if it refuses (logged once per kind)."""
+        refused = self.gate.problems
+        if not self.gate.check(front, rear):
             self.state = NodeState.REFUSED
-        return bool(problems)
+            return True
+        if refused:
+            log.info("node %d: Assumption A1 holds, engaging", self.vehicle)
+        return False
+
+    def _refusing(self, reason: str) -> None:
+        log.warning("node %d refuses to engage: %s", self.vehicle, reason)
 
     def _send_status(self, k: int) -> None:
         margin = self._margin_since_status

@@ -6,50 +6,59 @@ One sensor frame to one command frame:
 v_d_bidirectional, kinematic mode) -> ``SET_POSITION_TARGET_LOCAL_NED`` (body frame, velocity
 only, yaw_rate = 0 so that a negative v_d reverses) at the controller rate.
 
-The node heartbeats at 1 Hz, watches the autopilot's heartbeat (mode, armed), asks for its
-streams with ``MAV_CMD_SET_MESSAGE_INTERVAL`` whenever the autopilot (re)appears (a denied
-interval falls back to the next slower one of :data:`INTERVAL_LADDER_MS`), and only arms or
-changes mode when told to (``--arm``, ``--set-mode``): those requests are retried with
-back-off (0.5 s doubling to 4 s), each refusal reported, until accepted or until their
-deadline (``--arm-deadline``, ``--mode-deadline``). States, each tick:
+Two threads, one hand-over each way. The receive thread (:meth:`MavlinkNode.run`) reads the link:
+inputs into :class:`~bridges.runtime.Freshness`, the autopilot's heartbeats into an
+:class:`~bridges.mavlink.engage.AutopilotWatch`, V2V into a
+:class:`~bridges.mavlink.v2v.V2VInbox`, operator commands into a queue; it runs the
+:class:`~bridges.mavlink.commands.CommandQueue` (streams, mode, arming) and publishes one
+immutable :class:`Control` after every heartbeat. The tick thread owns the controller (the only
+caller of ``cooperate`` and ``step``), the :class:`~bridges.supervisor.FaultLatch` and the
+state; it reads :class:`Control` and drains the inbox and the operator queue.
 
-* ``waiting``: no autopilot heartbeat yet (nothing is sent but heartbeats);
-* ``lost``: heartbeat older than ``heartbeat_timeout``: zero velocity;
-* ``standby``: not armed or not in GUIDED/OFFBOARD: zero velocity (PX4 needs the stream before
-  OFFBOARD), the controller is reset and re-engages, after checking Assumption A1 and
-  eq. (pp_t_zero) on the measured gaps, and that DISTANCE_SENSOR and LOCAL_POSITION_NED
-  arrive at the rate the config needs (:func:`required_input_rates`), when the vehicle is
-  armed in GUIDED again;
+States, each tick (:data:`~bridges.mavlink.runlog.STATES`; every change and every fault is
+logged and sent as STATUSTEXT):
+
+* ``waiting``: no autopilot heartbeat yet, or it is still starting up (ArduPilot INITIALISING);
+* ``lost``: its heartbeat is older than ``heartbeat_timeout``: zero velocity;
+* ``engaging``: the node's own requests (``--set-mode``, ``--arm``) are under way, or the vehicle
+  is armed in GUIDED but the start-up checks refuse (:class:`~bridges.supervisor.EngageGate`:
+  Assumption A1 and eq. (pp_t_zero) on the measured gaps, and DISTANCE_SENSOR /
+  LOCAL_POSITION_NED arriving at the rate the config needs, :func:`required_input_rates`);
+  zero velocity;
+* ``standby``: not armed in GUIDED/OFFBOARD and the node asks for nothing (an operator took
+  over, the autopilot rebooted, or no ``--set-mode``/``--arm``): zero velocity, controller
+  reset;
 * ``active``: the controller's v_d (its own guards hold and time out inputs, eq. by eq.);
-* ``fault``: a funnel violation, or a sensor timeout with ``failsafe_hold``: zero velocity,
-  then HOLD if ``failsafe_hold``. Latched: it is cleared only by the operator, either with
-  ``MAV_CMD_USER_1`` sent to the node (system ``source_system``, component
-  ``source_component``) or by putting the vehicle back into GUIDED/OFFBOARD, armed, after it
-  was out of it (disarmed or another mode, whoever changed it); a cleared fault is reported,
-  and the node re-engages only after the start-up checks.
+* ``fault``: a funnel violation, or a sensor timeout with ``failsafe_hold``: zero velocity, then
+  HOLD if ``failsafe_hold``. Latched: cleared only by the operator, with ``MAV_CMD_USER_1`` to the
+  node or by putting the vehicle back into GUIDED, armed, after it was out of it.
 
-Every change of state and every fault is logged and sent as STATUSTEXT.
+Start-up (power-up with the autopilot): mode and arming are asked only once the autopilot is
+ready (not INITIALISING), retried with back-off until each holds (:data:`~bridges.mavlink.
+engage.HOLD` s on two heartbeats; the autopilot's own revert and "Flight mode change failed" are
+refusals: asked again, until ``mode_deadline`` / ``arm_deadline``), and once per run.
+Afterwards every change away from GUIDED or armed is the operator's (or an autopilot failsafe's):
+the node stops commanding at once (zero velocity), never asks for GUIDED or arming again by
+itself, and engages again only when the operator puts the vehicle back into GUIDED, armed. A
+reboot of the autopilot (a start-up seen after it was ready) is reported; streams are asked for
+again; mode and arming are not (the operator re-engages as after a takeover).
 
-V2V (api.md item 1): with ``v2v_broadcast`` the node sends its vehicle's state every tick as
+V2V: with ``v2v_broadcast`` the node sends its vehicle's state every tick as
 ``LOCAL_POSITION_NED_COV`` (position, speed, acceleration, valid-at time; a broadcast, so the
 autopilots' routing carries it to the platoon), and it feeds the states of the systems
-``v2v_leader`` and ``v2v_predecessor`` into ``VehicleController.cooperate``. The leader's state
-reaches follower i through the routers with the leader's own source ids (no re-encoding by the
-followers in between). Time base: lock-step plant time, else Unix time (synchronised clocks).
-With ``cooperative.leader_distance`` > 0 the node also sends, each tick after the step, the
-controller's ``distance_error`` (valid at the tick; when the node stepped and it is finite: the
-controller holds NaN when its step gave the safe command)
-as ``DEBUG_VECT`` "PPC_DIST" with the state's stamp, and feeds the ``v2v_predecessor`` system's
-one (follower 1: the leader's 0) as ``cooperate(stamp, predecessor_distance=...)``; without it
-no DEBUG_VECT is sent or read.
+``v2v_leader`` and ``v2v_predecessor`` into ``VehicleController.cooperate`` (docs/mavlink.md,
+"V2V"). Time base: lock-step plant time, else Unix time (synchronised clocks). With
+``cooperative.leader_distance`` > 0 it also sends, each tick after a step that computed it, the
+controller's finite ``distance_error`` as ``DEBUG_VECT`` "PPC_DIST" with the state's stamp, and
+feeds the ``v2v_predecessor`` system's one as ``cooperate(stamp, predecessor_distance=...)``.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import logging
 import math
+import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -58,30 +67,34 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from bridges.mavlink.background import Background
+from bridges.mavlink.commands import CommandQueue
+from bridges.mavlink.engage import (
+    AutopilotWatch,
+    Heartbeat,
+    arm_command,
+    mode_command,
+)
 from bridges.mavlink.link import Link
 from bridges.mavlink.protocol import (
     BODY_FRAMES,
-    DISTANCE_MESSAGE,
     HOLD,
     PX4_HOLD,
-    V2V_MESSAGE,
     add_signing_arguments,
     check_lockstep_rate,
     distance_message,
     forward_speed,
     is_guided,
-    mode_name,
-    mode_reached,
     parse_mode,
     parse_orientation,
     range_m,
-    received_distance,
     set_mode_params,
     setpoint_message,
     signing_key_from,
     statustext_message,
     v2v_message,
 )
+from bridges.mavlink.runlog import STATES, NodeRunCsv, TickRecord
+from bridges.mavlink.v2v import V2VInbox, decode_v2v, unix_to_node_time
 from bridges.runtime import (
     Freshness,
     LockStepDriver,
@@ -91,11 +104,13 @@ from bridges.runtime import (
     startup_check,
 )
 from bridges.service import NodeService, add_realtime_arguments, apply_realtime
+from bridges.supervisor import EngageGate, FaultLatch
 from ppc_embedded import PlatoonConfig, Status, load_config
 from ppc_embedded.config import ConfigError
-from ppc_embedded.sim.layout import column_names
 
 __all__ = [
+    "STATES",
+    "Control",
     "MavlinkNode",
     "NodeOptions",
     "NodeRunCsv",
@@ -112,27 +127,10 @@ STREAM_IDS = (
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
     mavlink.MAVLINK_MSG_ID_DISTANCE_SENSOR,
 )
-STATES = ("waiting", "lost", "standby", "active", "fault")  # index = the CSV's state code
-RETRY_PERIOD = 1.5  # s (driver time) to wait for an ACK, or for the 1 Hz heartbeat to show it
-MAX_ATTEMPTS = 5  # unanswered stream requests before giving up on a stream
-BACKOFF_FIRST = 0.5  # s after the first refusal of an arm / mode request ...
-BACKOFF_MAX = 4.0  # ... doubling up to this
-#: Stream intervals tried, fastest first, after the control period is denied [ms].
-INTERVAL_LADDER_MS = (10, 20, 25, 40, 50, 100, 200, 250, 500, 1000)
 INPUT_RATE_TOLERANCE = 0.9  # engage only if inputs arrive at >= 90% of the rate needed
 RATE_WINDOW = 11  # arrivals per input over which the rate is measured
 ACCEL_FILTER = 0.1  # s: low-pass of the own acceleration estimate sent over V2V
-_REFUSALS = {
-    mavlink.MAV_RESULT_DENIED,
-    mavlink.MAV_RESULT_FAILED,
-    mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
-}
-_NON_VEHICLES = {
-    mavlink.MAV_TYPE_GCS,
-    mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
-    mavlink.MAV_TYPE_GIMBAL,
-    mavlink.MAV_TYPE_ADSB,
-}
+_START_UP = (mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
 
 
 @dataclass(frozen=True)
@@ -160,6 +158,7 @@ class NodeOptions:
     v2v_broadcast: bool = False  # send this vehicle's state (V2V_MESSAGE) every tick
     v2v_leader: int | None = None  # system id whose V2V_MESSAGE is the leader's state
     v2v_predecessor: int | None = None  # ... and the predecessor's (follower 1: the leader's)
+    tlog: str | None = None  # record everything received and sent (telemetry-log format)
 
     def __post_init__(self) -> None:
         if self.clock not in CLOCKS:
@@ -175,60 +174,30 @@ class NodeOptions:
 
 
 @dataclass(frozen=True)
-class TickRecord:
-    """What one tick saw and did (for logs, CSV and tests)."""
+class Control:
+    """What the receive thread knows of the autopilot, handed to the tick thread whole."""
 
-    t: float
-    state: str
-    front: float | None
-    rear: float | None
-    speed: float | None
-    command: float
-    flags: int
-    margin: float
-    position: float | None = None  # along the heading, LOCAL_POSITION_NED [m]
+    beat: Heartbeat  # the latest heartbeat
+    ready: bool  # past its start-up
+    starting: bool  # the node's own mode / arming requests are not achieved yet
+    rebooted: int  # reboots seen
 
+    @property
+    def guided(self) -> bool:
+        return is_guided(self.beat.autopilot, self.beat.custom_mode)
 
-class _Command:
-    """A COMMAND_LONG in flight; the node's housekeeping decides what an answer means.
-
-    It succeeds when ``achieved()`` holds (e.g. the heartbeat shows the new mode) or, without
-    ``achieved``, when it is ACKed as accepted. ``deadline`` (s) makes it persistent: refusals
-    are retried with back-off until then (arm, mode); without one an unanswered command is
-    re-sent every RETRY_PERIOD, at most MAX_ATTEMPTS times (streams).
-    """
-
-    def __init__(
-        self,
-        name: str,
-        command: int,
-        params: tuple[float, ...],
-        achieved: Callable[[], bool] | None = None,
-        deadline: float | None = None,
-    ) -> None:
-        self.name = name
-        self.command = command
-        self.params = params + (0.0,) * (7 - len(params))
-        self.achieved = achieved
-        self.deadline = deadline
-        self.attempts = 0
-        self.started: float | None = None  # time of the first attempt
-        self.next_try = -math.inf
-        self.result: int | None = None  # COMMAND_ACK result of the current attempt
-        self.last_result: int | None = None  # the latest answer of any attempt
-        self.refused = False  # the current attempt was refused (its retry is scheduled)
-
-    def done(self) -> bool:
-        if self.achieved is not None:
-            return self.achieved()
-        return self.result == mavlink.MAV_RESULT_ACCEPTED
+    @property
+    def in_control(self) -> bool:
+        """Armed in GUIDED/OFFBOARD, and nothing of the node's own start-up pending."""
+        return self.beat.armed and self.guided and not self.starting
 
 
-def _result_name(result: int | None) -> str:
-    if result is None:
-        return "no answer"
-    entry = mavlink.enums["MAV_RESULT"].get(result)
-    return entry.name.removeprefix("MAV_RESULT_") if entry else f"result {result}"
+@dataclass(frozen=True)
+class _Own:
+    """The vehicle's own state for V2V (receive thread -> tick thread)."""
+
+    position: float | None = None  # along the heading [m]
+    accel: float | None = None  # from the speed samples, low-passed [m/s^2]
 
 
 def required_input_rates(config: PlatoonConfig) -> dict[str, float]:
@@ -281,6 +250,7 @@ class MavlinkNode(Background):
         self._thread_name = f"mavlink-node-{options.vehicle}"
         self.config = config
         self.options = options
+        self.label = f"PPC{options.vehicle}"
         self.controller = config.controller(options.vehicle)
         self.on_tick = on_tick
         self.service = service
@@ -290,52 +260,92 @@ class MavlinkNode(Background):
         self.inputs = Freshness({"front": stale, "rear": stale, "speed": stale, "yaw": stale})
         self.input_rates_needed = required_input_rates(config)
         self._arrivals = {name: deque(maxlen=RATE_WINDOW) for name in ("front", "rear", "speed")}
-        self.position: float | None = None  # along the heading [m]
-        self.accel: float | None = None  # own acceleration, from the speed samples [m/s^2]
-        self._last_speed: tuple[float, float] | None = None  # (stamp, speed)
-        self.v2v_received = 0  #: V2V states handed to the controller
-        self._v2v_last: dict[str, tuple[float, float, float]] = {}  # role: (stamp, v, a)
+        self._arrivals_lock = threading.Lock()
+        self.own = _Own()
+        self._last_speed: tuple[float, float] | None = None  # (stamp, speed): receive thread
         cooperation = self.controller.cooperation
         #: relay the distance error to the leader (``Cooperation.leader_distance`` > 0)
         self.relays_distance = cooperation is not None and cooperation.needs_distance
-        self.v2v_distances = 0  #: predecessor distance errors handed to the controller
-        self._distance_last: tuple[float, float] | None = None  # (stamp, distance error)
+        self.inbox = V2VInbox()
         self.link = Link(
             options.url,
             source_system=options.source_system,
             source_component=options.source_component,
             baud=options.baud,
             signing_key=options.signing_key,
+            tlog=options.tlog,
         )
         if options.clock == "lockstep":
             check_lockstep_rate(config)
             self.driver: LockStepDriver | RealTimeDriver = LockStepDriver(self.rate_hz, self._tick)
+            self._stamp: Callable[[int], float] = lambda usec: usec / 1e6
         else:
             self.driver = RealTimeDriver(self.rate_hz, self._tick, name="mavlink-node-tick")
-        self.target_system = options.target_system
-        self.autopilot_type: int | None = None
-        self.custom_mode: int | None = None
-        self.armed = False
-        self.last_heartbeat = -math.inf  # driver time
+            self._stamp = unix_to_node_time(self._now)
+        # receive thread
+        self.watch = AutopilotWatch(options.target_system, options.heartbeat_timeout)
+        self.commands = CommandQueue(
+            self._send_command, self._report, self.label, self._describe_autopilot
+        )
+        self.control: Control | None = None  #: published by the receive thread
+        self.takeovers = 0  #: changes away from GUIDED / armed the node did not ask for
+        self._mode_held = self._armed_held = False
+        self._startup_queued = False
+        self._operator: deque[str] = deque(maxlen=8)  # receive -> tick: "clear"
+        self._next_heartbeat = -math.inf
+        self._sent_hold = False  # tick -> receive: the node itself switched to HOLD
+        # tick thread
+        self.latch = FaultLatch()
+        self.gate = EngageGate(config, options.vehicle, self._not_engaging)
         self.state = "waiting"
-        self.fault: str | None = None
-        self._out_of_control = False  # the vehicle left GUIDED / was disarmed since the fault
-        self._clear_requested = False  # MAV_CMD_USER_1 received
-        self.stream_intervals: dict[int, float] = {}  #: accepted interval per stream [s]
         self.engaged_at: float | None = None
         self.last_command = 0.0
         self.ticks = 0
         self.setpoints_sent = 0
         self.reports: deque[str] = deque(maxlen=200)  #: STATUSTEXTs sent, newest last
         self._reported: set[str] = set()
-        self._engage_refused: str | None = None
-        self._commands: list[_Command] = []
-        self._autopilot_text: str | None = None  # its last STATUSTEXT (why it refused)
-        self._startup_done = False
-        self._next_heartbeat = -math.inf
         self._t0 = time.monotonic()
 
-    # --- inbound -------------------------------------------------------------------------------
+    # --- what the autopilot is doing (any thread; read-only) -------------------------------------
+    @property
+    def target_system(self) -> int | None:
+        return self.watch.target_system
+
+    @property
+    def custom_mode(self) -> int | None:
+        beat = self.watch.latest
+        return None if beat is None else beat.custom_mode
+
+    @property
+    def armed(self) -> bool:
+        beat = self.watch.latest
+        return beat is not None and beat.armed
+
+    @property
+    def autopilot_type(self) -> int | None:
+        beat = self.watch.latest
+        return None if beat is None else beat.autopilot
+
+    @property
+    def fault(self) -> str | None:
+        return self.latch.reason
+
+    @property
+    def stream_intervals(self) -> dict[int, float]:
+        """Accepted interval per stream [s]."""
+        return self.commands.stream_intervals
+
+    @property
+    def v2v_received(self) -> int:
+        """V2V states handed to the controller (one per role: follower 1's leader counts twice)."""
+        return self.inbox.delivered
+
+    @property
+    def v2v_distances(self) -> int:
+        """Finite predecessor distance errors handed to the controller."""
+        return self.inbox.distances
+
+    # --- receive thread --------------------------------------------------------------------------
     def _now(self) -> float:
         return self.driver.now()
 
@@ -343,20 +353,21 @@ class MavlinkNode(Background):
         kind = msg.get_type()
         src = msg.get_srcSystem()
         if kind == "HEARTBEAT":
-            self._heartbeat(msg, src)
+            self._heartbeat(msg)
             return
         if kind == "COMMAND_LONG":  # from a GCS (any system), addressed to this node
             self._operator_command(msg)
             return
-        if kind == V2V_MESSAGE:
-            if src != self.target_system:  # the autopilot's own one is not V2V
-                self._v2v(msg, src)
-            return
-        if kind == DISTANCE_MESSAGE:
-            if self.relays_distance and src == self.options.v2v_predecessor:
-                self._v2v_distance(msg)
-            return
-        if src != self.target_system:
+        if src != self.target_system:  # the autopilot's own states are not V2V
+            o = self.options
+            for sample in decode_v2v(
+                msg,
+                leader=o.v2v_leader,
+                predecessor=o.v2v_predecessor,
+                relays_distance=self.relays_distance,
+                stamp=self._stamp,
+            ):
+                self.inbox.post(sample)
             return  # another system (GCS, other rovers on a shared link)
         now = self._now()
         if kind == "DISTANCE_SENSOR":
@@ -373,90 +384,41 @@ class MavlinkNode(Background):
         elif kind == "LOCAL_POSITION_NED":
             yaw = self.inputs.get("yaw", now)
             speed = math.nan if yaw is None else forward_speed(msg.vx, msg.vy, yaw)
-            self._input("speed", speed if math.isfinite(speed) else None, now)
+            speed_value = speed if math.isfinite(speed) else None
+            self._input("speed", speed_value, now)
             # the same projection of the position: the along-track coordinate on a straight track
             along = math.nan if yaw is None else forward_speed(msg.x, msg.y, yaw)
-            self.position = along if math.isfinite(along) else None
+            self.own = _Own(
+                along if math.isfinite(along) else None, self._estimate_accel(speed_value, now)
+            )
         elif kind == "COMMAND_ACK":
-            if self._commands and self._commands[0].command == msg.command:
-                self._commands[0].result = msg.result
+            self.commands.on_ack(msg.command, msg.result)
         elif kind == "STATUSTEXT":
-            self._autopilot_text = msg.text
+            self.commands.on_text(msg.text)
             log.info("autopilot %d: %s", src, msg.text)
         elif kind == "SYSTEM_TIME" and isinstance(self.driver, LockStepDriver):
             self.driver.sync(round(msg.time_boot_ms * self.rate_hz / 1000.0))
 
     def _input(self, name: str, value: float | None, now: float) -> None:
         self.inputs.update(name, value, now)
-        self._arrivals[name].append(now)
-        if name == "speed":
-            self._estimate_accel(value, now)
+        with self._arrivals_lock:
+            self._arrivals[name].append(now)
 
-    def _estimate_accel(self, speed: float | None, now: float) -> None:
+    def _estimate_accel(self, speed: float | None, now: float) -> float | None:
         """Own acceleration for V2V: speed differences, low-passed (time constant ACCEL_FILTER)."""
         last, self._last_speed = self._last_speed, None if speed is None else (now, speed)
+        previous = self.own.accel
         if speed is None or last is None or now <= last[0]:
-            return
+            return previous
         dt = now - last[0]
         raw = (speed - last[1]) / dt
-        previous = raw if self.accel is None else self.accel
-        self.accel = previous + dt / (ACCEL_FILTER + dt) * (raw - previous)
-
-    def _v2v_stamp(self, t: float) -> float:
-        """Our time in the V2V time base: lock-step plant time, else Unix time."""
-        return t if self.options.clock == "lockstep" else time.time()
-
-    def _v2v(self, msg: mavlink.MAVLink_local_position_ned_cov_message, src: int) -> None:
-        """A leader's / predecessor's state into ``VehicleController.cooperate`` (api.md 1)."""
-        o = self.options
-        leader, predecessor = src == o.v2v_leader, src == o.v2v_predecessor
-        if not (leader or predecessor):
-            return
-        stamp = self._received_stamp(msg.time_usec)
-        for role, applies in (("leader", leader), ("predecessor", predecessor)):
-            if applies:
-                self._v2v_last[role] = (stamp, msg.vx, msg.ax)
-        self._cooperate(leader, predecessor)
-        self.v2v_received += 1
-
-    def _received_stamp(self, time_usec: int) -> float:
-        """A V2V ``time_usec`` in the time base of step's t: lock-step shares plant time; real
-        time converts the sender's Unix stamp to our clock (needs the vehicles' clocks
-        synchronised, e.g. NTP)."""
-        sent = time_usec / 1e6
-        return sent if self.options.clock == "lockstep" else self._now() - (time.time() - sent)
-
-    def _v2v_distance(self, msg: mavlink.MAVLink_debug_vect_message) -> None:
-        """The predecessor's distance error to the leader into ``cooperate`` (another debug
-        vector is ignored; a non-finite value goes to the controller, which rejects it)."""
-        distance = received_distance(msg)
-        if distance is None:
-            return
-        stamp = self._received_stamp(msg.time_usec)
-        self.controller.cooperate(stamp, predecessor_distance=distance)
-        if math.isfinite(distance):
-            self._distance_last = (stamp, distance)
-            self.v2v_distances += 1
-
-    def _cooperate(self, leader: bool = True, predecessor: bool = True) -> None:
-        """Hand the latest V2V states to the controller (again after a reset: they are still
-        valid, and the controller ages them)."""
-        for role, wanted in (("leader", leader), ("predecessor", predecessor)):
-            if wanted and role in self._v2v_last:
-                stamp, speed, accel = self._v2v_last[role]
-                if role == "leader":
-                    self.controller.cooperate(stamp, leader_speed=speed, leader_accel=accel)
-                else:
-                    self.controller.cooperate(
-                        stamp, predecessor_speed=speed, predecessor_accel=accel
-                    )
-        if predecessor and self._distance_last is not None:
-            stamp, distance = self._distance_last
-            self.controller.cooperate(stamp, predecessor_distance=distance)
+        previous = raw if previous is None else previous
+        return previous + dt / (ACCEL_FILTER + dt) * (raw - previous)
 
     def input_rate(self, name: str) -> float:
         """Measured arrival rate [Hz] of an input over its last RATE_WINDOW messages (0: < 2)."""
-        times = self._arrivals[name]
+        with self._arrivals_lock:
+            times = list(self._arrivals[name])
         if len(times) < 2:
             return 0.0
         span = times[-1] - times[0]
@@ -472,10 +434,10 @@ class MavlinkNode(Background):
             return
         if msg.command != mavlink.MAV_CMD_USER_1:
             result = mavlink.MAV_RESULT_UNSUPPORTED
-        elif self.fault is None:
+        elif not self.latch.latched:
             result = mavlink.MAV_RESULT_DENIED
         else:
-            self._clear_requested = True
+            self._operator.append("clear")
             result = mavlink.MAV_RESULT_ACCEPTED
         self.link.send(
             mavlink.MAVLink_command_ack_message(
@@ -483,63 +445,82 @@ class MavlinkNode(Background):
             )
         )
 
-    def _heartbeat(self, msg: mavlink.MAVLink_heartbeat_message, src: int) -> None:
-        if msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID or msg.type in _NON_VEHICLES:
-            return
-        if self.target_system is None:
-            self.target_system = src
-            log.info("autopilot found: system %d", src)
-        if src != self.target_system:
-            return
-        lost = self._now() - self.last_heartbeat > self.options.heartbeat_timeout
-        self.last_heartbeat = self._now()
-        self.autopilot_type = msg.autopilot
-        self.custom_mode = msg.custom_mode
-        self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-        if lost:  # first heartbeat, or back after a loss: streams may be at their defaults
+    def _heartbeat(self, msg: mavlink.MAVLink_heartbeat_message) -> None:
+        now = self._now()
+        events = self.watch.on_heartbeat(msg, now)
+        if events is None:
+            return  # not our autopilot's
+        if "found" in events:
+            log.info("autopilot found: system %d", self.target_system)
             self._queue_startup()
+        if {"found", "back", "rebooted"} & set(events):  # streams are at their defaults again
+            self.commands.request_streams(STREAM_IDS, self.rate_hz)
+        if "rebooted" in events:
+            self._mode_held = self._armed_held = False
+            waiting = " (its start-up requests wait)" if self._starting() else ""
+            self._report(
+                mavlink.MAV_SEVERITY_CRITICAL,
+                f"{self.label}: autopilot rebooted: v=0, streams asked again{waiting}",
+            )
+        self.commands.on_heartbeat(now)
+        self._watch_takeover()
+        self._publish()
 
     def _queue_startup(self) -> None:
-        """Ask for the streams (again: an autopilot that rebooted is back at its defaults)."""
-        interval_us = round(1e6 / self.rate_hz)
-        streams = [
-            _Command(
-                f"stream {mavlink.mavlink_map[msg_id].msgname}",
-                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
-                (msg_id, interval_us),
-            )
-            for msg_id in STREAM_IDS
-        ]
-        self._commands = streams + [
-            c for c in self._commands if c.command != mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
-        ]
-        if self._startup_done:  # mode and arming: once per run, never re-asserted
+        """``--set-mode`` and ``--arm``: once per run, asked when the autopilot is ready."""
+        if self._startup_queued:
             return
-        self._startup_done = True
-        mode = self.options.set_mode
-        if mode is not None:
-            self._commands.append(
-                _Command(
-                    f"set mode {mode_name(self.autopilot_type or 0, mode)}",
-                    mavlink.MAV_CMD_DO_SET_MODE,
-                    set_mode_params(mode),
-                    lambda: mode_reached(self.autopilot_type or 0, self.custom_mode, mode),
-                    deadline=self.options.mode_deadline,
-                )
-            )
-        if self.options.arm:
-            self._commands.append(
-                _Command(
-                    "arm",
-                    mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
-                    (1.0,),
-                    lambda: self.armed,
-                    deadline=self.options.arm_deadline,
-                )
+        self._startup_queued = True
+        o = self.options
+        if o.set_mode is not None:
+            self.commands.add(mode_command(self.watch, o.set_mode, o.mode_deadline))
+        if o.arm:
+            self.commands.add(arm_command(self.watch, o.arm_deadline))
+
+    def _describe_autopilot(self) -> str:
+        beat = self.watch.latest
+        if beat is None:
+            return "unknown"
+        return f"{beat.mode}, {'armed' if beat.armed else 'disarmed'}"
+
+    def _starting(self) -> bool:
+        """The node's own mode / arming requests are queued (not achieved yet)."""
+        return any(self.commands.waiting(c) for c in _START_UP)
+
+    def _watch_takeover(self) -> None:
+        """A change away from GUIDED or armed that the node did not ask for: never fight it."""
+        beat = self.watch.latest
+        if beat is None or not self.watch.ready(self._now()):
+            return
+        guided = is_guided(beat.autopilot, beat.custom_mode)
+        if guided and not self.commands.pending(mavlink.MAV_CMD_DO_SET_MODE):
+            self._mode_held = True
+        if beat.armed and not self.commands.pending(mavlink.MAV_CMD_COMPONENT_ARM_DISARM):
+            self._armed_held = True
+        left = (self._mode_held and not guided) or (self._armed_held and not beat.armed)
+        if not left:
+            return
+        self._mode_held = self._armed_held = False
+        self.takeovers += 1
+        cancelled = [c.name for c in self.commands.cancel(_START_UP)]
+        armed = "armed" if beat.armed else "disarmed"
+        by = "the node's failsafe" if self._sent_hold else "operator or failsafe"
+        self._report(
+            mavlink.MAV_SEVERITY_WARNING,
+            f"{self.label}: {beat.mode} {armed} ({by}): v=0, not re-asserted",
+        )
+        if cancelled:
+            self._report(mavlink.MAV_SEVERITY_WARNING, f"{self.label}: cancelled {cancelled}")
+
+    def _publish(self) -> None:
+        beat = self.watch.latest
+        if beat is not None:
+            self.control = Control(
+                beat, self.watch.ready(self._now()), self._starting(), self.watch.reboots
             )
 
-    # --- housekeeping (receive thread; heartbeats on wall time, commands on driver time) ------
     def _housekeeping(self) -> None:
+        """Receive thread: heartbeats on wall time, commands on driver time."""
         wall = time.monotonic()
         if wall >= self._next_heartbeat:
             self._next_heartbeat = wall + 1.0
@@ -553,139 +534,43 @@ class MavlinkNode(Background):
                     3,
                 )
             )
-        if self.target_system is None or not self._commands:
+        if self.target_system is None:
             return
-        # One command in flight at a time: an ACK names the command, not which stream it was.
-        head = self._commands[0]
-        now = self._now()
-        if head.done():
-            self._commands.pop(0)
-            if head.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-                self._stream_accepted(head)
-            elif head.attempts > 1:
-                self._report(
-                    mavlink.MAV_SEVERITY_NOTICE,
-                    f"PPC{self.options.vehicle}: {head.name} done (attempt {head.attempts})",
-                )
-            return
-        result, head.result = head.result, None
-        if result is not None:
-            head.last_result = result
-        if result in _REFUSALS or result == mavlink.MAV_RESULT_UNSUPPORTED:
-            head.refused = True
-            self._refused(head, result, now)
-        elif now >= head.next_try:
-            unanswered = head.attempts and not head.refused  # or accepted without effect
-            if unanswered and not self._may_retry(head, head.last_result, now):
-                return
-            self._send_command(head, now)
+        starting = self._starting()
+        self.commands.poll(self._now(), self.watch.ready(self._now()))
+        if starting != self._starting():  # a start-up request was done or given up
+            self._watch_takeover()
+            self._publish()
 
-    def _send_command(self, head: _Command, now: float) -> None:
-        head.attempts += 1
-        head.started = now if head.started is None else head.started
-        head.next_try = now + RETRY_PERIOD
-        head.refused, head.last_result = False, None
-        self._autopilot_text = None
+    def _send_command(self, command: int, params: tuple[float, ...]) -> None:
         self.link.send(
             mavlink.MAVLink_command_long_message(
-                self.target_system or 0,
-                self.options.target_component,
-                head.command,
-                0,
-                *head.params,
+                self.target_system or 0, self.options.target_component, command, 0, *params
             )
         )
 
-    def _may_retry(self, head: _Command, result: int | None, now: float) -> bool:
-        """An attempt went unanswered (or accepted without effect): retry, or give up."""
-        if head.deadline is not None:
-            return self._backoff(head, result, now, retry_now=True)
-        if head.attempts < MAX_ATTEMPTS:
-            return True
-        self._give_up(head, f"failed ({_result_name(result)})")
-        return False
-
-    def _refused(self, head: _Command, result: int, now: float) -> None:
-        i = self.options.vehicle
-        if head.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL and result == (
-            mavlink.MAV_RESULT_DENIED
-        ):
-            slower = [ms for ms in INTERVAL_LADDER_MS if ms * 1000 > head.params[1]]
-            if slower:  # the next slower interval, sent at once
-                log.info("PPC%d: %s at %g ms denied", i, head.name, head.params[1] / 1000)
-                head.params = (head.params[0], slower[0] * 1000.0, *head.params[2:])
-                head.attempts, head.next_try = 0, -math.inf
-                return
-        if head.deadline is None or result == mavlink.MAV_RESULT_UNSUPPORTED:
-            self._give_up(head, f"failed ({_result_name(result)})")
-            return
-        self._backoff(head, result, now, retry_now=False)
-
-    def _backoff(self, head: _Command, result: int | None, now: float, *, retry_now: bool) -> bool:
-        """Schedule the next attempt of a persistent command; False when its deadline passed."""
-        delay = min(BACKOFF_MAX, BACKOFF_FIRST * 2 ** (head.attempts - 1))
-        elapsed = now - (now if head.started is None else head.started)
-        if elapsed + (0.0 if retry_now else delay) > head.deadline:
-            self._give_up(
-                head,
-                f"gave up after {head.attempts} attempts in {elapsed:.0f} s "
-                f"({_result_name(result)})",
-            )
-            return False
-        why = _result_name(result)
-        if result == mavlink.MAV_RESULT_ACCEPTED:
-            why = "accepted, not in the heartbeat"
-        if self._autopilot_text:
-            why += f": {self._autopilot_text}"
-        if retry_now:
-            self._report(
-                mavlink.MAV_SEVERITY_WARNING,
-                f"PPC{self.options.vehicle}: {head.name} {why}, attempt {head.attempts + 1}",
-            )
-        else:
-            head.next_try = now + delay
-            self._report(
-                mavlink.MAV_SEVERITY_WARNING,
-                f"PPC{self.options.vehicle}: {head.name} {why}, retry in {delay:g} s",
-            )
-        return True
-
-    def _give_up(self, head: _Command, what: str) -> None:
-        self._commands.pop(0)
-        self._report(mavlink.MAV_SEVERITY_ERROR, f"PPC{self.options.vehicle}: {head.name} {what}")
-
-    def _stream_accepted(self, head: _Command) -> None:
-        msg_id, interval = int(head.params[0]), head.params[1] / 1e6
-        self.stream_intervals[msg_id] = interval
-        if interval > 1.0 / self.rate_hz + 1e-6:
-            self._report(
-                mavlink.MAV_SEVERITY_WARNING,
-                f"PPC{self.options.vehicle}: {head.name.removeprefix('stream ')} at "
-                f"{1 / interval:g} Hz (faster denied)",
-            )
-
-    # --- the tick --------------------------------------------------------------------------------
+    # --- the tick (tick thread) ------------------------------------------------------------------
     def _tick(self, k: int, t: float) -> None:
         self.ticks += 1
+        self._operator_requests()
+        self.inbox.deliver(self.controller, self.inbox.take())
         inputs = self.inputs
         front = inputs.get("front", t)
         rear = inputs.get("rear", t) if self.bidirectional else None
         speed = inputs.get("speed", t)
         command, flags, margin = 0.0, 0, math.nan
-        state = self._state(t)
-        if state == "active" and self.engaged_at is None:
-            state = self._engage(t, front, rear)
+        state = self._supervise(t, front, rear)
         if state == "active":
             command = self.controller.step(t, front, rear, speed)
             flags = self.controller.flags
             margin = self.controller.funnel_margin
             if flags & Status.FUNNEL_VIOLATION:
-                state = self._fail(t, "funnel violation")
+                state = self._fail("funnel violation")
                 command = 0.0
             elif flags & Status.INPUT_TIMEOUT:
                 stale = "front" if flags & Status.FRONT_GAP_INVALID else "rear"
                 if self.options.failsafe_hold:
-                    state = self._fail(t, f"{stale} sensor timeout")
+                    state = self._fail(f"{stale} sensor timeout")
                 else:
                     self._report_once(
                         mavlink.MAV_SEVERITY_WARNING, "timeout", f"{stale} sensor timeout, v=0"
@@ -700,62 +585,66 @@ class MavlinkNode(Background):
         self.last_command = command
         if self.on_tick is not None:
             self.on_tick(
-                TickRecord(t, state, front, rear, speed, command, flags, margin, self.position)
+                TickRecord(t, state, front, rear, speed, command, flags, margin, self.own.position)
             )
         if self.service is not None:
             self.service.tick(self.driver.lateness)
 
-    def _broadcast(self, t: float, speed: float | None, *, stepped: bool) -> None:
-        """This tick's V2V: the state, and the distance error if this tick's step computed it."""
-        stamp_us = round(self._v2v_stamp(t) * 1e6)
-        if speed is not None and self.position is not None:
-            accel = math.nan if self.accel is None else self.accel
-            self.link.send(v2v_message(stamp_us, self.position, speed, accel))
-        distance = self.controller.distance_error
-        if self.relays_distance and stepped and math.isfinite(distance):
-            self.link.send(distance_message(stamp_us, distance))
-
-    def _state(self, t: float) -> str:
-        if self.target_system is None or self.custom_mode is None:
-            return "waiting"
-        if t - self.last_heartbeat > self.options.heartbeat_timeout:
-            return "lost"
-        i = self.options.vehicle
-        if self._clear_requested:
-            self._clear_requested = False
-            if self.fault is not None:
-                self.fault, self._out_of_control = None, False
+    def _operator_requests(self) -> None:
+        while self._operator:
+            self._operator.popleft()  # "clear" (MAV_CMD_USER_1)
+            if self.latch.latched:
+                self.latch.clear()
                 self.engaged_at = None  # engage afresh, after the start-up checks
-                self._report(mavlink.MAV_SEVERITY_NOTICE, f"PPC{i}: fault cleared (MAV_CMD_USER_1)")
-        if not (self.armed and is_guided(self.autopilot_type or 0, self.custom_mode)):
-            if self.engaged_at is not None:
-                self.controller.reset()
-                self.engaged_at = None
-            self._out_of_control = self.fault is not None
-            self._engage_refused = None
-            return "standby"
-        if self.fault is not None and self._out_of_control:
-            self.fault, self._out_of_control = None, False
-            mode = mode_name(self.autopilot_type or 0, self.custom_mode)
-            self._report(mavlink.MAV_SEVERITY_NOTICE, f"PPC{i}: fault cleared (re-entered {mode})")
-        return "fault" if self.fault is not None else "active"
+                self._report(
+                    mavlink.MAV_SEVERITY_NOTICE, f"{self.label}: fault cleared (MAV_CMD_USER_1)"
+                )
+
+    def _supervise(self, t: float, front: float | None, rear: float | None) -> str:
+        control = self.control
+        if control is None:
+            return "waiting"
+        if t - control.beat.t > self.options.heartbeat_timeout:
+            self._disengage()
+            return "lost"
+        if not control.ready:
+            self._disengage()
+            return "waiting"
+        if not control.in_control:
+            self._disengage()
+            self.latch.release()
+            return "engaging" if control.starting else "standby"
+        self._sent_hold = False
+        if self.latch.latched:
+            if not self.latch.released:
+                return "fault"
+            self.latch.clear()
+            self._report(
+                mavlink.MAV_SEVERITY_NOTICE,
+                f"{self.label}: fault cleared (re-entered {control.beat.mode})",
+            )
+        if self.engaged_at is None:
+            return self._engage(t, front, rear)
+        return "active"
+
+    def _disengage(self) -> None:
+        if self.engaged_at is not None:
+            self.controller.reset()
+            self.engaged_at = None
+        self.gate.forget()
 
     def _engage(self, t: float, front: float | None, rear: float | None) -> str:
         """Engage only with gaps that satisfy A1 and eq. (pp_t_zero) (else stay stopped)."""
-        i = self.options.vehicle
-        problems = self._slow_inputs() + self.config.check_vehicle_gaps(i, front, rear)
-        if problems:
-            reason = problems[0]
-            key = reason.split(" at ")[0]  # one report per kind of problem, not per number
-            if key != self._engage_refused:
-                self._engage_refused = key
-                self._report(mavlink.MAV_SEVERITY_WARNING, f"PPC{i}: not engaging: {reason}")
-            return "standby"
+        if not self.gate.check(front, rear, self._slow_inputs()):
+            return "engaging"
         self.controller.reset()
-        self._cooperate()
+        self.inbox.redeliver(self.controller)
         self.engaged_at = t
-        self._report(mavlink.MAV_SEVERITY_INFO, f"PPC{i}: engaged, front gap {front:.2f} m")
+        self._report(mavlink.MAV_SEVERITY_INFO, f"{self.label}: engaged, front gap {front:.2f} m")
         return "active"
+
+    def _not_engaging(self, reason: str) -> None:
+        self._report(mavlink.MAV_SEVERITY_WARNING, f"{self.label}: not engaging: {reason}")
 
     def _slow_inputs(self) -> list[str]:
         """Inputs arriving slower than the config needs (measured over their last messages)."""
@@ -769,26 +658,19 @@ class MavlinkNode(Background):
                 problems.append(f"{label[name]} at {rate:.1f} Hz < {needed:g} Hz")
         return problems
 
-    def _fail(self, t: float, reason: str) -> str:
-        self.fault = reason
+    def _fail(self, reason: str) -> str:
+        self.latch.trip(reason)
         hold = " then HOLD" if self.options.failsafe_hold else ""
-        i = self.options.vehicle
-        self._report(mavlink.MAV_SEVERITY_CRITICAL, f"PPC{i}: {reason}: v=0{hold}")
-        self._report(mavlink.MAV_SEVERITY_CRITICAL, f"PPC{i}: latched: MAV_CMD_USER_1 or re-GUIDED")
+        self._report(mavlink.MAV_SEVERITY_CRITICAL, f"{self.label}: {reason}: v=0{hold}")
+        self._report(
+            mavlink.MAV_SEVERITY_CRITICAL, f"{self.label}: latched: MAV_CMD_USER_1 or re-GUIDED"
+        )
         if self.options.failsafe_hold and self.target_system is not None:
             px4 = self.autopilot_type == mavlink.MAV_AUTOPILOT_PX4
-            self.link.send(
-                mavlink.MAVLink_command_long_message(
-                    self.target_system,
-                    self.options.target_component,
-                    mavlink.MAV_CMD_DO_SET_MODE,
-                    0,
-                    *set_mode_params(PX4_HOLD if px4 else HOLD),
-                    0,
-                    0,
-                    0,
-                    0,
-                )
+            self._sent_hold = True
+            self._send_command(
+                mavlink.MAV_CMD_DO_SET_MODE,
+                (*set_mode_params(PX4_HOLD if px4 else HOLD), 0, 0, 0, 0),
             )
         return "fault"
 
@@ -796,16 +678,21 @@ class MavlinkNode(Background):
         if state == self.state:
             return
         previous, self.state = self.state, state
-        i = self.options.vehicle
         if state == "lost":
-            self._report(mavlink.MAV_SEVERITY_CRITICAL, f"PPC{i}: autopilot heartbeat lost, v=0")
+            self._report(
+                mavlink.MAV_SEVERITY_CRITICAL, f"{self.label}: autopilot heartbeat lost, v=0"
+            )
         elif previous == "lost":
-            self._report(mavlink.MAV_SEVERITY_NOTICE, f"PPC{i}: autopilot link restored")
-        if state == "standby" and previous in ("active", "fault"):
-            mode = mode_name(self.autopilot_type or 0, self.custom_mode or 0)
-            armed = "armed" if self.armed else "disarmed"
-            self._report(mavlink.MAV_SEVERITY_NOTICE, f"PPC{i}: standby ({mode}, {armed})")
-        log.info("t=%.2f vehicle %d: %s -> %s", t, i, previous, state)
+            self._report(mavlink.MAV_SEVERITY_NOTICE, f"{self.label}: autopilot link restored")
+        if state == "standby" and previous in ("active", "fault", "engaging"):
+            control = self.control
+            if control is not None:
+                armed = "armed" if control.beat.armed else "disarmed"
+                self._report(
+                    mavlink.MAV_SEVERITY_NOTICE,
+                    f"{self.label}: standby ({control.beat.mode}, {armed})",
+                )
+        log.info("t=%.2f vehicle %d: %s -> %s", t, self.options.vehicle, previous, state)
 
     def _send_setpoint(self, t: float, speed: float) -> None:
         if self.options.clock == "lockstep":
@@ -824,6 +711,22 @@ class MavlinkNode(Background):
         )
         self.setpoints_sent += 1
 
+    def _broadcast(self, t: float, speed: float | None, *, stepped: bool) -> None:
+        """This tick's V2V: the state, and the distance error if this tick's step computed it."""
+        stamp_us = round(self._v2v_stamp(t) * 1e6)
+        own = self.own
+        if speed is not None and own.position is not None:
+            accel = math.nan if own.accel is None else own.accel
+            self.link.send(v2v_message(stamp_us, own.position, speed, accel))
+        distance = self.controller.distance_error
+        if self.relays_distance and stepped and math.isfinite(distance):
+            self.link.send(distance_message(stamp_us, distance))
+
+    def _v2v_stamp(self, t: float) -> float:
+        """Our time in the V2V time base: lock-step plant time, else Unix time."""
+        return t if self.options.clock == "lockstep" else time.time()
+
+    # --- both threads ----------------------------------------------------------------------------
     def _report(self, severity: int, text: str) -> None:
         """Log it and send it as STATUSTEXT (the autopilot forwards it to the GCS)."""
         level = logging.WARNING if severity <= mavlink.MAV_SEVERITY_WARNING else logging.INFO
@@ -834,7 +737,7 @@ class MavlinkNode(Background):
     def _report_once(self, severity: int, key: str, text: str) -> None:
         if key not in self._reported:
             self._reported.add(key)
-            self._report(severity, f"PPC{self.options.vehicle}: {text}")
+            self._report(severity, f"{self.label}: {text}")
 
     # --- running ---------------------------------------------------------------------------------
     def run(self, duration: float | None = None) -> None:
@@ -884,9 +787,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="MAV_SENSOR_ORIENTATION of the rear rangefinder: YAW_180 (4, ArduPilot's usual) "
         "or PITCH_180 (12, the MAVLink text)",
     )
-    parser.add_argument("--arm", action="store_true", help="arm the vehicle (never otherwise)")
     parser.add_argument(
-        "--set-mode", help="switch to this mode at start: GUIDED (ArduPilot) or OFFBOARD (PX4)"
+        "--arm", action="store_true", help="arm the vehicle once, at start (never otherwise)"
+    )
+    parser.add_argument(
+        "--set-mode",
+        help="switch to this mode once, at start: GUIDED (ArduPilot) or OFFBOARD (PX4)",
     )
     parser.add_argument(
         "--failsafe-hold",
@@ -928,6 +834,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--csv", help="write one row per tick, in the run-file layout of ppc simulate (numpy)"
     )
+    parser.add_argument(
+        "--tlog", help="record every MAVLink message received and sent (telemetry log, .tlog)"
+    )
     add_signing_arguments(parser)
 
 
@@ -954,53 +863,10 @@ def options_from(args: argparse.Namespace) -> NodeOptions:
             v2v_broadcast=args.v2v_broadcast,
             v2v_leader=args.v2v_leader,
             v2v_predecessor=args.v2v_predecessor,
+            tlog=args.tlog,
         )
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-
-
-class NodeRunCsv:
-    """The node's ``--csv``: one row per tick in the run-file layout of ``ppc simulate``
-    (:mod:`ppc_embedded.sim.layout`), with the groups ``margin`` and ``state`` (index in
-    :data:`STATES`) added. Node i knows only its own part of the platoon: ``p_i`` (the
-    autopilot's position along the heading), ``v_i`` (measured speed), ``gap_i`` (front range),
-    ``u_i`` (the command sent), ``flags_i``, ``margin_i``, ``state_i``, and its neighbours'
-    positions from its ranges (``p_{i-1} = p_i + gap_i``; BD: ``p_{i+1} = p_i - rear``);
-    every other column is NaN (flags -1).
-    """
-
-    def __init__(self, path: str, config: PlatoonConfig, vehicle: int) -> None:
-        self.columns = column_names(config.vehicles, extra=("margin", "state"))
-        self._index = {name: k for k, name in enumerate(self.columns)}
-        self._blank = ["-1" if name.startswith("flags") else "nan" for name in self.columns]
-        self.vehicle = vehicle
-        self.file = open(path, "w", newline="", encoding="utf-8")  # noqa: SIM115 (close())
-        self.writer = csv.writer(self.file)
-        self.writer.writerow(self.columns)
-
-    def __call__(self, row: TickRecord) -> None:
-        i, values = self.vehicle, list(self._blank)
-
-        def put(name: str, value: float | None) -> None:
-            if value is not None and math.isfinite(value):
-                values[self._index[name]] = repr(float(value))
-
-        put("t", row.t)
-        put(f"p{i}", row.position)
-        if row.position is not None and row.front is not None:
-            put(f"p{i - 1}", row.position + row.front)
-        if row.position is not None and row.rear is not None and f"p{i + 1}" in self._index:
-            put(f"p{i + 1}", row.position - row.rear)
-        put(f"v{i}", row.speed)
-        put(f"gap{i}", row.front)
-        put(f"u{i}", row.command)
-        put(f"flags{i}", row.flags)
-        put(f"margin{i}", row.margin)
-        put(f"state{i}", STATES.index(row.state))
-        self.writer.writerow(values)
-
-    def close(self) -> None:
-        self.file.close()
 
 
 def run(args: argparse.Namespace) -> int:
