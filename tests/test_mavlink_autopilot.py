@@ -8,7 +8,7 @@ import math
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from bridges.mavlink.autopilot import Px4Autopilot, RoverAutopilot, RoverParams
+from bridges.mavlink.autopilot import INITIALISING, Px4Autopilot, RoverAutopilot, RoverParams
 from bridges.mavlink.protocol import (
     GUIDED,
     HOLD,
@@ -55,25 +55,66 @@ def test_commands_are_acked():
     assert ap.mode == HOLD and ack.result == 0
 
 
-def test_startup_period_refuses_arming_then_guided():
-    """Like ArduPilot at power-up: arming FAILED + STATUSTEXT, then GUIDED until a position."""
-    ap = RoverAutopilot(1, RoverParams(init_time=3.0, position_time=10.0))
-    arm = command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    text, ack = ap.handle(arm, 1.0)
-    assert text.get_type() == "STATUSTEXT" and text.text == "Arm: System not initialised"
-    assert ack.result == mavlink.MAV_RESULT_FAILED and not ap.armed
-    [ack] = ap.handle(arm, 3.0)
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and ap.armed
+def test_startup_revert_as_measured_on_sitl():
+    """ArduPilot Rover 4.7 SITL at power-up (tests/data/sitl/, fast-start.parm): GUIDED asked
+    while INITIALISING is ACCEPTED and shown, "Flight mode change failed" follows and the mode
+    is MANUAL when the initialisation ends; the RC mode switch then sets MANUAL once more."""
+    ap = RoverAutopilot(1)
+    p = ap.params
+    assert ap.custom_mode == INITIALISING and ap.poll(0.0) == []
     guided = command(mavlink.MAV_CMD_DO_SET_MODE, 1, GUIDED)
-    text, ack = ap.handle(guided, 9.9)
-    assert ack.result == mavlink.MAV_RESULT_FAILED and text.text == "Flight mode change failed"
-    assert not ap.guided and ap.denied == 2
-    text, ack = ap.handle(mavlink.MAVLink_set_mode_message(1, 1, GUIDED), 9.9)  # same for SET_MODE
-    assert ack.result == mavlink.MAV_RESULT_FAILED
-    [ack] = ap.handle(guided, 10.0)
+    [ack] = ap.handle(guided, 0.02)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and ap.custom_mode == GUIDED
+    assert ap.mode_changed
+    arm = command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    text, ack = ap.handle(arm, 0.3)
+    assert ack.result == mavlink.MAV_RESULT_FAILED and text.text == "Arm: System not initialised"
+    assert ap.poll(p.init_text_time - 0.01) == []
+    [text] = ap.poll(p.init_text_time)
+    assert text.text == "Flight mode change failed" and ap.custom_mode == GUIDED  # still shown
+    assert ap.poll(p.init_time) == [] and ap.custom_mode == 0  # MANUAL, no text
+    [ack] = ap.handle(guided, p.init_time + 0.2)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and ap.guided
-    never = RoverAutopilot(1, RoverParams(position_time=math.inf))
-    assert never.handle(guided, 1e6)[-1].result == mavlink.MAV_RESULT_FAILED
+    ap.mode_changed = False
+    ap.poll(p.init_time + p.mode_switch_delay)  # the RC mode switch (MODE1 = MANUAL)
+    assert ap.mode == 0 and ap.mode_changed
+    [ack] = ap.handle(guided, p.init_time + p.mode_switch_delay + 0.1)
+    [ack] = ap.handle(arm, 2.0)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and ap.guided and ap.armed
+    for k in range(100):  # held from now on
+        ap.poll(2.0 + 0.02 * k)
+    assert ap.guided and ap.armed
+
+
+def test_startup_without_a_position_yet():
+    """EKF3 (no fast-start.parm): after the initialisation, disarmed GUIDED is accepted
+    (ArduPilot skips the checks when disarmed), arming is refused until the position, and
+    armed GUIDED is refused without one."""
+    ap = RoverAutopilot(1, RoverParams(position_time=41.0))
+    ap.poll(2.0)
+    guided = command(mavlink.MAV_CMD_DO_SET_MODE, 1, GUIDED)
+    assert ap.handle(guided, 2.0)[-1].result == mavlink.MAV_RESULT_ACCEPTED and ap.guided
+    arm = command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    text, ack = ap.handle(arm, 40.9)
+    assert ack.result == mavlink.MAV_RESULT_FAILED and text.text.startswith("Arm: AHRS")
+    assert ap.handle(arm, 41.0)[-1].result == mavlink.MAV_RESULT_ACCEPTED and ap.armed
+    lost = RoverAutopilot(1, RoverParams(**READY))
+    lost.handle(arm, 0.0)
+    lost.params = RoverParams(position_time=math.inf)  # armed, the EKF lost its position
+    text, ack = lost.handle(guided, 5.0)
+    assert ack.result == mavlink.MAV_RESULT_FAILED and text.text == "Flight mode change failed"
+    assert not lost.guided and lost.denied == 1
+    text, ack = lost.handle(mavlink.MAVLink_set_mode_message(1, 1, GUIDED), 5.0)  # SET_MODE too
+    assert ack.result == mavlink.MAV_RESULT_FAILED
+
+
+def test_an_autopilot_past_its_startup_keeps_its_mode():
+    """init_time 0: booted long ago, so no revert and no RC switch event."""
+    ap = RoverAutopilot(1, RoverParams(**READY))
+    ap.handle(command(mavlink.MAV_CMD_DO_SET_MODE, 1, GUIDED), 0.0)
+    for k in range(200):
+        assert ap.poll(0.02 * k) == []
+    assert ap.guided and ap.custom_mode == GUIDED
 
 
 def test_message_interval():

@@ -4,10 +4,16 @@ What a companion computer meets on a real Rover, and this class reproduces:
 
 * modes by number (MANUAL 0 at boot, HOLD 4, GUIDED 15, ...), changed by ``MAV_CMD_DO_SET_MODE``
   or ``SET_MODE``; arming by ``MAV_CMD_COMPONENT_ARM_DISARM``; every command is ACKed;
-* a start-up period, as a real autopilot has after power-up: until ``init_time`` s after boot
-  arming is refused (``MAV_RESULT_FAILED`` and STATUSTEXT "Arm: System not initialised"), and
-  until ``position_time`` (the EKF has a position and an origin) GUIDED is refused
-  (``MAV_RESULT_FAILED``, "Flight mode change failed") and set-points are ignored;
+* the start-up of ArduPilot Rover 4.7 SITL, as measured (``RoverParams``; tests/data/sitl/):
+  for ``init_time`` s after boot the mode is INITIALISING (custom_mode 16) and arming is refused
+  (``MAV_RESULT_FAILED``, STATUSTEXT "Arm: System not initialised"); a mode requested then is
+  ACCEPTED and shown in the heartbeats, STATUSTEXT "Flight mode change failed" follows at
+  ``init_text_time`` and the mode falls back to MANUAL when the initialisation ends. The RC
+  mode switch, read ``mode_switch_delay`` s later, sets MANUAL once more (no text). Before
+  ``position_time`` (the EKF has a position and an origin) arming is refused ("Arm: AHRS:
+  waiting for home"), GUIDED is refused while armed (``MAV_RESULT_FAILED``, "Flight mode
+  change failed"; disarmed, ArduPilot skips the checks) and set-points are ignored. Every
+  mode change is followed at once by a heartbeat (:attr:`RoverAutopilot.mode_changed`);
 * ``MAV_CMD_SET_MESSAGE_INTERVAL`` (511) sets a stream's rate; an interval shorter than
   ``min_interval`` is denied (``MAV_RESULT_DENIED``: Rover SITL denies 20 ms, accepts 50 ms);
   0 restores the stock rate, -1 stops the stream. The stock rates are ArduPilot Rover's
@@ -71,6 +77,8 @@ STREAMS = {
 _VELOCITY_FRAMES = {mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_OFFSET_NED}
 _BODY_FRAMES = {mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED}
 _ARM_MAGIC = 21196  # param2 of ARM_DISARM that forces it
+INITIALISING = 16  # ArduPilot Rover's custom_mode during its initialisation
+MODE_CHANGE_FAILED = "Flight mode change failed"
 
 
 @dataclass(frozen=True)
@@ -81,10 +89,13 @@ class RoverParams:
     turn_rate: float = math.radians(90.0)  # max turn rate [rad/s] (ATC_STR_RAT_MAX)
     setpoint_timeout: float = 3.0  # s after the last set-point, the rover stops
     pivot_angle: float = math.radians(30.0)  # heading error above which it turns on the spot
-    init_time: float = 3.0  # s after boot before arming is possible ("System not initialised")
-    position_time: float = (
-        10.0  # s after boot before the EKF has a position and origin (inf: never)
-    )
+    # start-up, measured on Rover 4.7 SITL with fast-start.parm (AHRS_EKF_TYPE 10); with EKF3
+    # (no fast-start.parm) the position came after 41 s (the simulated GPS, then EKF3)
+    init_time: float = 1.37  # s of INITIALISING (custom_mode 16): arming refused
+    init_text_time: float = 0.75  # s: "Flight mode change failed" for a mode asked during init
+    mode_switch_delay: float = 0.42  # s after init_time: the RC mode switch sets MANUAL (inf: no
+    #   RC receiver; applied only after a start-up period, init_time > 0)
+    position_time: float = 1.37  # s after boot: the EKF has a position, an origin (inf: never)
     min_interval: float = 0.05  # fastest stream interval SET_MESSAGE_INTERVAL accepts [s]
     offboard_warmup: float = 1.0  # PX4: s of > 2 Hz set-points before OFFBOARD is accepted
     offboard_loss: float = (
@@ -103,10 +114,14 @@ class RoverParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-        for name in ("init_time", "offboard_warmup"):
+        for name in ("init_time", "init_text_time", "offboard_warmup"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if math.isnan(self.mode_switch_delay) or self.mode_switch_delay < 0:
+            raise ValueError(
+                f"mode_switch_delay must be >= 0 (inf: no RC), got {self.mode_switch_delay!r}"
+            )
         if math.isnan(self.position_time) or self.position_time < 0:
             raise ValueError(f"position_time must be >= 0 (inf: never), got {self.position_time!r}")
 
@@ -141,7 +156,11 @@ class RoverAutopilot:
     last_setpoint_ms: int = -1  #: time_boot_ms of the newest set-point addressed to us (any)
     intervals: dict[int, float] = field(default_factory=lambda: dict(STREAMS))
     denied: int = 0  #: commands refused (FAILED, DENIED, TEMPORARILY_REJECTED)
+    mode_changed: bool = False  #: the mode changed since the last heartbeat (send one now)
     _target: _Target | None = None
+    _init_request: bool = False  # a mode was asked for during the initialisation
+    _startup_done: set[str] = field(default_factory=set)  # start-up events that happened
+    _texts: list = field(default_factory=list)  # STATUSTEXTs of the start-up, for poll()
 
     autopilot_type = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
 
@@ -152,15 +171,52 @@ class RoverAutopilot:
 
     @property
     def custom_mode(self) -> int:
-        """HEARTBEAT.custom_mode."""
+        """HEARTBEAT.custom_mode (INITIALISING until the start-up ends or a mode is asked for)."""
+        if self.initialising and not self._init_request:
+            return INITIALISING
         return self.mode
+
+    @property
+    def initialising(self) -> bool:
+        return "init" not in self._startup_done
+
+    @property
+    def system_status(self) -> int:
+        """HEARTBEAT.system_status as SITL sends it: CALIBRATING while INITIALISING is shown,
+        ACTIVE after (armed or not)."""
+        if self.custom_mode == INITIALISING:
+            return mavlink.MAV_STATE_CALIBRATING
+        return mavlink.MAV_STATE_ACTIVE
 
     def has_position(self, t: float) -> bool:
         return t >= self.params.position_time
 
+    def poll(self, t: float) -> list[mavlink.MAVLink_message]:
+        """The start-up's own events due at ``t`` (module doc); returns the STATUSTEXTs to send.
+        Called by the plant every step."""
+        self._advance(t)
+        texts, self._texts = self._texts, []
+        return texts
+
+    def _advance(self, t: float) -> None:
+        """Run the start-up up to ``t`` (before any message is handled at ``t``)."""
+        p, done = self.params, self._startup_done
+        if self._init_request and "text" not in done and t >= p.init_text_time:
+            done.add("text")
+            self._texts.append(statustext_message(mavlink.MAV_SEVERITY_WARNING, MODE_CHANGE_FAILED))
+        if "init" not in done and t >= p.init_time:
+            done.add("init")
+            self._enter(self._manual)
+            if p.init_time == 0:  # past its start-up period: the RC switch was read long ago
+                done.add("switch")
+        if "switch" not in done and t >= p.init_time + p.mode_switch_delay:
+            done.add("switch")
+            self._enter(self._manual)
+
     # --- inbound -------------------------------------------------------------------------------
     def handle(self, msg: mavlink.MAVLink_message, t: float) -> list[mavlink.MAVLink_message]:
         """Act on one received message at autopilot time ``t``; returns the replies to send."""
+        self._advance(t)
         kind = msg.get_type()
         if kind == "COMMAND_LONG":
             if msg.target_system not in (0, self.sysid):
@@ -197,8 +253,10 @@ class RoverAutopilot:
         if msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             if msg.param1 not in (0.0, 1.0):
                 return mavlink.MAV_RESULT_DENIED, None
-            if msg.param1 == 1.0 and t < self.params.init_time:
+            if msg.param1 == 1.0 and self.initialising:
                 return mavlink.MAV_RESULT_FAILED, "Arm: System not initialised"
+            if msg.param1 == 1.0 and not self.has_position(t):  # a pre-arm check (ARMING_CHECK)
+                return mavlink.MAV_RESULT_FAILED, "Arm: AHRS: waiting for home"
             self.armed = msg.param1 == 1.0
             if not self.armed:
                 self._target = None
@@ -219,14 +277,21 @@ class RoverAutopilot:
     def _set_mode(self, mode: int, t: float) -> tuple[int, str | None]:
         if mode not in ROVER_MODES.values():
             return mavlink.MAV_RESULT_FAILED, None
-        if mode == GUIDED and not self.has_position(t):  # Mode::enter(): requires_position()
-            return mavlink.MAV_RESULT_FAILED, "Flight mode change failed"
+        if self.initialising:  # accepted, and undone when the initialisation ends
+            self._init_request = True
+        elif mode == GUIDED and self.armed and not self.has_position(t):
+            return mavlink.MAV_RESULT_FAILED, MODE_CHANGE_FAILED  # Mode::enter(): position
         self._enter(mode)
         return mavlink.MAV_RESULT_ACCEPTED, None
+
+    @property
+    def _manual(self) -> int:
+        return ROVER_MODES["MANUAL"]
 
     def _enter(self, mode: int) -> None:
         if mode != self.mode:
             self._target = None  # entering GUIDED starts stopped, leaving it forgets the target
+            self.mode_changed = True
         self.mode = mode
 
     def _set_interval(self, msg_id: int, interval_us: float) -> int:
@@ -319,6 +384,23 @@ class Px4Autopilot(RoverAutopilot):
     @property
     def guided(self) -> bool:
         return self.mode == PX4_OFFBOARD
+
+    @property
+    def custom_mode(self) -> int:
+        return self.mode
+
+    @property
+    def system_status(self) -> int:
+        return mavlink.MAV_STATE_ACTIVE if self.armed else mavlink.MAV_STATE_STANDBY
+
+    @property
+    def _manual(self) -> int:
+        return PX4_MANUAL
+
+    def _advance(self, t: float) -> None:
+        """PX4: no ArduPilot start-up (only arming refused until ``init_time``)."""
+        if t >= self.params.init_time:
+            self._startup_done.update(("init", "switch"))
 
     @staticmethod
     def _requested_mode(msg: mavlink.MAVLink_command_long_message) -> int:

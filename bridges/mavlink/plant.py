@@ -272,8 +272,12 @@ class MavlinkRoverPlant(Background):
             forward = (front[i - 1], gaps[i - 1], rear[i - 1], rear_true[i - 1])
             if math.cos(heading) < 0:  # sensors are body-fixed: turned around, they swap
                 forward = forward[2:] + forward[:2]
-            due = self._due(rover, mavlink.MAVLINK_MSG_ID_HEARTBEAT, HEARTBEAT_PERIOD)
-            messages = [self._heartbeat(ap)] if due else []
+            messages = ap.poll(t)  # start-up events (STATUSTEXT), a heartbeat on a mode change
+            if self._due(rover, mavlink.MAVLINK_MSG_ID_HEARTBEAT, HEARTBEAT_PERIOD) or (
+                ap.mode_changed
+            ):
+                ap.mode_changed = False
+                messages.append(self._heartbeat(ap))
             if self._due(rover, mavlink.MAVLINK_MSG_ID_ATTITUDE):
                 messages.append(
                     mavlink.MAVLink_attitude_message(ms, 0.0, 0.0, heading, 0.0, 0.0, 0.0)
@@ -314,13 +318,12 @@ class MavlinkRoverPlant(Background):
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         if ap.guided:
             base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-        status = mavlink.MAV_STATE_ACTIVE if ap.armed else mavlink.MAV_STATE_STANDBY
         return mavlink.MAVLink_heartbeat_message(
             mavlink.MAV_TYPE_GROUND_ROVER,
             ap.autopilot_type,
             base,
             ap.custom_mode,
-            status,
+            ap.system_status,
             3,
         )
 
@@ -450,13 +453,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--init-time",
         type=float,
         default=defaults.init_time,
-        help="s after boot before arming is accepted (before: 'Arm: System not initialised')",
+        help="s of INITIALISING after boot: arming refused ('Arm: System not initialised'), a mode "
+        "asked for then is accepted and undone ('Flight mode change failed', then MANUAL)",
+    )
+    parser.add_argument(
+        "--mode-switch-delay",
+        type=float,
+        default=defaults.mode_switch_delay,
+        help="s after the initialisation: the RC mode switch sets MANUAL once (inf: no RC)",
     )
     parser.add_argument(
         "--position-time",
         type=float,
         default=defaults.position_time,
-        help="s after boot before the EKF has a position: GUIDED refused before",
+        help="s after boot before the EKF has a position: arming and armed GUIDED refused before "
+        "(SITL: at once with fast-start.parm, about 41 s with EKF3)",
     )
     parser.add_argument(
         "--min-interval",
@@ -523,6 +534,7 @@ def run(args: argparse.Namespace) -> int:
         params = RoverParams(
             wp_speed=args.wp_speed,
             init_time=args.init_time,
+            mode_switch_delay=args.mode_switch_delay,
             position_time=args.position_time,
             min_interval=args.min_interval,
         )
