@@ -26,7 +26,7 @@ from bridges.mavlink.node import (
     required_input_rates,
 )
 from bridges.mavlink.protocol import GUIDED, distance_message, v2v_message
-from bridges.mavlink.v2v import V2VInbox, V2VSample
+from bridges.mavlink.v2v import AccelerationEstimate, V2VInbox, V2VSample
 from ppc_embedded import PlatoonConfig, load_config
 from ppc_embedded.config import ConfigError
 from ppc_embedded.controller import Cooperation
@@ -322,3 +322,32 @@ def test_the_inbox_is_bounded_and_counts_what_it_drops():
     samples = inbox.take()
     assert [s.stamp for s in samples] == [6.0, 7.0, 8.0, 9.0]
     assert (inbox.posted, inbox.dropped) == (10, 6) and inbox.take() == []
+
+
+def test_inputs_are_read_from_the_autopilot_component_only(relay_node):
+    """A MAVLink rangefinder on a routed port shows up with the autopilot's system id and its own
+    component: only the autopilot's stream (component 1) is the node's input."""
+    node = relay_node()
+    node._handle(from_autopilot(heartbeat()))
+
+    def distance(component: int, cm: int):
+        msg = mavlink.MAVLink_distance_sensor_message(0, 10, 800, cm, 0, 0, 0, 0)
+        return mavlink.MAVLink(None).parse_char(msg.pack(mavlink.MAVLink(None, OWN, component)))
+
+    node._handle(distance(mavlink.MAV_COMP_ID_PERIPHERAL, 123))
+    assert node.inputs.get("front", node.driver.now()) is None
+    node._handle(distance(mavlink.MAV_COMP_ID_AUTOPILOT1, 231))
+    assert node.inputs.get("front", node.driver.now()) == 2.31
+
+
+def test_the_broadcast_acceleration_uses_the_autopilots_clock():
+    """Two speed samples read in one burst are still 50 ms apart on the autopilot's clock: the
+    estimate is the low-passed slope over that, not over their arrival (~1 ms)."""
+    estimate = AccelerationEstimate(tau=0.1)
+    assert estimate.update(1.00, 1.0) is None  # one sample: no slope yet
+    assert estimate.update(1.05, 1.05) == pytest.approx(1.0)  # 0.05 m/s in 50 ms
+    assert estimate.update(1.10, 1.05) == pytest.approx(1.0 - 0.05 / 0.15 * 1.0)
+    assert estimate.update(1.10, 2.0) == pytest.approx(2 / 3)  # a repeated stamp: ignored
+    assert estimate.update(1.15, 1.05) == pytest.approx(2 / 3 * (1 - 1 / 3))  # from 1.05
+    assert estimate.update(0.02, 0.0) is None  # the autopilot rebooted: afresh
+    assert estimate.update(0.07, None) is None  # an invalid speed: skipped

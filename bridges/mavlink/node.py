@@ -94,7 +94,7 @@ from bridges.mavlink.protocol import (
     v2v_message,
 )
 from bridges.mavlink.runlog import STATES, NodeRunCsv, TickRecord
-from bridges.mavlink.v2v import V2VInbox, decode_v2v, unix_to_node_time
+from bridges.mavlink.v2v import AccelerationEstimate, V2VInbox, decode_v2v, unix_to_node_time
 from bridges.runtime import (
     Freshness,
     LockStepDriver,
@@ -129,7 +129,6 @@ STREAM_IDS = (
 )
 INPUT_RATE_TOLERANCE = 0.9  # engage only if inputs arrive at >= 90% of the rate needed
 RATE_WINDOW = 11  # arrivals per input over which the rate is measured
-ACCEL_FILTER = 0.1  # s: low-pass of the own acceleration estimate sent over V2V
 _START_UP = (mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
 
 
@@ -262,7 +261,7 @@ class MavlinkNode(Background):
         self._arrivals = {name: deque(maxlen=RATE_WINDOW) for name in ("front", "rear", "speed")}
         self._arrivals_lock = threading.Lock()
         self.own = _Own()
-        self._last_speed: tuple[float, float] | None = None  # (stamp, speed): receive thread
+        self._accel = AccelerationEstimate()  # receive thread
         cooperation = self.controller.cooperation
         #: relay the distance error to the leader (``Cooperation.leader_distance`` > 0)
         self.relays_distance = cooperation is not None and cooperation.needs_distance
@@ -369,6 +368,8 @@ class MavlinkNode(Background):
             ):
                 self.inbox.post(sample)
             return  # another system (GCS, other rovers on a shared link)
+        if msg.get_srcComponent() != self.options.target_component:
+            return  # e.g. a MAVLink rangefinder's own DISTANCE_SENSOR, routed: the autopilot's
         now = self._now()
         if kind == "DISTANCE_SENSOR":
             gap = range_m(
@@ -388,9 +389,8 @@ class MavlinkNode(Background):
             self._input("speed", speed_value, now)
             # the same projection of the position: the along-track coordinate on a straight track
             along = math.nan if yaw is None else forward_speed(msg.x, msg.y, yaw)
-            self.own = _Own(
-                along if math.isfinite(along) else None, self._estimate_accel(speed_value, now)
-            )
+            accel = self._accel.update(msg.time_boot_ms / 1000.0, speed_value)
+            self.own = _Own(along if math.isfinite(along) else None, accel)
         elif kind == "COMMAND_ACK":
             self.commands.on_ack(msg.command, msg.result)
         elif kind == "STATUSTEXT":
@@ -403,17 +403,6 @@ class MavlinkNode(Background):
         self.inputs.update(name, value, now)
         with self._arrivals_lock:
             self._arrivals[name].append(now)
-
-    def _estimate_accel(self, speed: float | None, now: float) -> float | None:
-        """Own acceleration for V2V: speed differences, low-passed (time constant ACCEL_FILTER)."""
-        last, self._last_speed = self._last_speed, None if speed is None else (now, speed)
-        previous = self.own.accel
-        if speed is None or last is None or now <= last[0]:
-            return previous
-        dt = now - last[0]
-        raw = (speed - last[1]) / dt
-        previous = raw if previous is None else previous
-        return previous + dt / (ACCEL_FILTER + dt) * (raw - previous)
 
     def input_rate(self, name: str) -> float:
         """Measured arrival rate [Hz] of an input over its last RATE_WINDOW messages (0: < 2)."""
@@ -457,10 +446,9 @@ class MavlinkNode(Background):
             self.commands.request_streams(STREAM_IDS, self.rate_hz)
         if "rebooted" in events:
             self._mode_held = self._armed_held = False
-            waiting = " (its start-up requests wait)" if self._starting() else ""
             self._report(
                 mavlink.MAV_SEVERITY_CRITICAL,
-                f"{self.label}: autopilot rebooted: v=0, streams asked again{waiting}",
+                f"{self.label}: autopilot rebooted: v=0, streams again",
             )
         self.commands.on_heartbeat(now)
         self._watch_takeover()
@@ -504,10 +492,9 @@ class MavlinkNode(Background):
         self.takeovers += 1
         cancelled = [c.name for c in self.commands.cancel(_START_UP)]
         armed = "armed" if beat.armed else "disarmed"
-        by = "the node's failsafe" if self._sent_hold else "operator or failsafe"
+        by = "the node's failsafe" if self._sent_hold else "operator/failsafe"
         self._report(
-            mavlink.MAV_SEVERITY_WARNING,
-            f"{self.label}: {beat.mode} {armed} ({by}): v=0, not re-asserted",
+            mavlink.MAV_SEVERITY_WARNING, f"{self.label}: {beat.mode} {armed} by {by}, v=0"
         )
         if cancelled:
             self._report(mavlink.MAV_SEVERITY_WARNING, f"{self.label}: cancelled {cancelled}")

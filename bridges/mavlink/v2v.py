@@ -22,9 +22,46 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from bridges.mavlink.protocol import DISTANCE_MESSAGE, V2V_MESSAGE, received_distance
 
-__all__ = ["INBOX_SIZE", "V2VInbox", "V2VSample", "decode_v2v"]
+__all__ = [
+    "ACCEL_FILTER",
+    "INBOX_SIZE",
+    "AccelerationEstimate",
+    "V2VInbox",
+    "V2VSample",
+    "decode_v2v",
+]
 
 INBOX_SIZE = 256  # samples waiting for the tick (20 Hz x 2 senders x ~6 s)
+ACCEL_FILTER = 0.1  # s: time constant of the acceleration a vehicle broadcasts
+
+
+class AccelerationEstimate:
+    """A vehicle's acceleration for its V2V broadcast, from successive speed samples stamped by
+    the autopilot (``LOCAL_POSITION_NED.time_boot_ms``, not their arrival: two samples read in
+    one burst are still 50 ms apart): speed differences, low-passed with time constant ``tau``,
+    ``a += dt / (tau + dt) * (dv / dt - a)`` (one step moves it by at most ``dv / tau``). A
+    sample that is not newer than the last (the autopilot rebooted, a repeat) starts afresh;
+    an invalid speed (None) is skipped."""
+
+    def __init__(self, tau: float = ACCEL_FILTER) -> None:
+        self.tau = tau
+        self.value: float | None = None
+        self._last: tuple[float, float] | None = None  # (stamp, speed)
+
+    def update(self, stamp: float, speed: float | None) -> float | None:
+        last = self._last
+        if speed is None or (last is not None and stamp == last[0]):
+            return self.value
+        self._last = (stamp, speed)
+        if last is None or stamp < last[0]:
+            if last is not None:
+                self.value = None  # a new boot: its clock started again
+            return self.value
+        dt = stamp - last[0]
+        raw = (speed - last[1]) / dt
+        previous = raw if self.value is None else self.value
+        self.value = previous + dt / (self.tau + dt) * (raw - previous)
+        return self.value
 
 
 @dataclass(frozen=True)

@@ -1,10 +1,11 @@
 """The node against an autopilot that behaves like ArduPilot SITL (lock-step, deterministic).
 
-The emulated autopilot's defaults are the real one's where the node depends on it: arming
-refused ("Arm: System not initialised") for ``init_time`` s and GUIDED refused for
-``position_time`` s after boot, stream intervals under 50 ms denied. The node must retry,
-fall back to the rates it can get, refuse to engage on inputs too slow for its config, and
-keep a fault until the operator clears it.
+The emulated autopilot's defaults are the real one's where the node depends on it (measured on
+SITL, bridges/mavlink/autopilot.py): INITIALISING for ``init_time`` s (a mode asked then is
+undone, arming refused), the RC mode switch setting MANUAL right after, arming refused until
+``position_time``, stream intervals under 50 ms denied. The node must ask only after the
+start-up, retry what is refused, fall back to the rates it can get, refuse to engage on inputs
+too slow for its config, and keep a fault until the operator clears it.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from mavlink_hil import Platoon, run_lockstep
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from bridges.mavlink.autopilot import RoverParams
+from bridges.mavlink.engage import SETTLE
 from bridges.mavlink.link import Link
 from bridges.mavlink.protocol import GUIDED, HOLD
 
@@ -40,35 +42,50 @@ def stopping_leader(leader_csv) -> dict:
     return leader_csv([(0, 0.3), (3.0, 0.3), (3.5, 0.0), (60, 0.0)])
 
 
-def test_arm_and_guided_retried_until_the_autopilot_is_ready(hil_config, platoon_factory):
-    """Started together with the autopilot: GUIDED refused for 2.5 s, arming for 12 s."""
+def test_nothing_is_asked_until_the_start_up_is_over(hil_config, platoon_factory):
+    """Started together with an autopilot that is INITIALISING for 5 s (SITL: 1.37 s), whose RC
+    mode switch sets MANUAL 0.42 s after that: the node asks for GUIDED and arming only once the
+    start-up is over and settled, so nothing it asks is undone or refused."""
     config = one_follower(hil_config, 20.0)
-    params = RoverParams(wp_speed=0.5, position_time=2.5, init_time=12.0)
+    params = RoverParams(wp_speed=0.5, init_time=5.0, position_time=5.0)
+    platoon: Platoon = platoon_factory(config, params=params)
+    run_lockstep(platoon, 14.0)
+    ap, node = platoon.plant.autopilots[0], platoon.nodes[0]
+    assert ap.guided and ap.armed
+    assert ap.denied == 0, node.reports  # no "System not initialised", no revert to fight
+    assert not any("did not hold" in r or "FAILED" in r for r in node.reports), node.reports
+    assert node.engaged_at is not None and node.engaged_at >= 5.0 + 0.42 + SETTLE
+    platoon.assert_paper_guarantees()
+
+
+def test_arming_retried_until_the_autopilot_has_a_position(hil_config, platoon_factory):
+    """EKF3 without GPS yet (SITL: 41 s): GUIDED is accepted disarmed, arming is refused
+    ("Arm: AHRS: waiting for home") until the position comes; every refusal is reported, the
+    node retries with back-off and engages once armed."""
+    config = one_follower(hil_config, 20.0)
+    params = RoverParams(wp_speed=0.5, position_time=12.0)
     platoon: Platoon = platoon_factory(config, params=params)
     run_lockstep(platoon, 20.0)
     ap, node = platoon.plant.autopilots[0], platoon.nodes[0]
     assert ap.guided and ap.armed
-    reports = node.reports
-    mode_refusals = [r for r in reports if "set mode GUIDED FAILED" in r]
-    arm_refusals = [r for r in reports if "arm FAILED: Arm: System not initialised" in r]
-    assert len(mode_refusals) >= 2 and len(arm_refusals) >= 2, reports
-    assert ap.denied == len(mode_refusals) + len(arm_refusals)  # every refusal reported
-    assert any("set mode GUIDED done (attempt" in r for r in reports)
-    assert any("arm done (attempt" in r for r in reports)
+    refusals = [r for r in node.reports if "arm FAILED: Arm: AHRS: waiting for home" in r]
+    assert len(refusals) >= 2, node.reports
+    assert ap.denied == len(refusals)  # every refusal reported
+    assert any("arm done (attempt" in r for r in node.reports)
     assert node.engaged_at is not None and node.engaged_at >= 12.0
     platoon.assert_paper_guarantees()
 
 
-def test_mode_request_given_up_after_its_deadline(hil_config, platoon_factory):
+def test_arm_request_given_up_after_its_deadline(hil_config, platoon_factory):
     config = one_follower(hil_config, 20.0)
-    params = RoverParams(wp_speed=0.5, position_time=math.inf, init_time=0.0)
-    platoon = platoon_factory(config, params=params, node_options=lambda i: {"mode_deadline": 3.0})
-    run_lockstep(platoon, 6.0)
+    params = RoverParams(wp_speed=0.5, position_time=math.inf)
+    platoon = platoon_factory(config, params=params, node_options=lambda i: {"arm_deadline": 3.0})
+    run_lockstep(platoon, 9.0)
     ap, node = platoon.plant.autopilots[0], platoon.nodes[0]
-    assert not ap.guided and ap.armed  # arming still went ahead after the mode gave up
-    gave_up = [r for r in node.reports if "set mode GUIDED gave up after" in r]
+    assert ap.guided and not ap.armed  # GUIDED held (disarmed: accepted without a position)
+    gave_up = [r for r in node.reports if "arm gave up after" in r]
     assert len(gave_up) == 1, node.reports
-    assert sum("set mode GUIDED FAILED" in r for r in node.reports) >= 2
+    assert sum("arm FAILED" in r for r in node.reports) >= 2
     assert node.state == "standby" and node.engaged_at is None
 
 

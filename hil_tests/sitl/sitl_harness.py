@@ -72,6 +72,7 @@ from bridges.mavlink.protocol import (
     setpoint_message,
     v2v_message,
 )
+from bridges.mavlink.v2v import AccelerationEstimate
 
 ROOT = Path(__file__).resolve().parents[2]
 SITL_ENV = "ARDUPILOT_SITL"
@@ -511,6 +512,7 @@ class ModeSample:
     custom_mode: int
     armed: bool
     system_status: int
+    signed: bool = False  # the heartbeat carried a MAVLink 2 signature
 
 
 @dataclass(frozen=True)
@@ -680,9 +682,8 @@ class SitlPlatoon:
         self._profile: Callable[[float], float] | None = None
         self._profile_start: float | None = None
         self.leader_setpoints = 0
-        self._leader_state: tuple[float, float] | None = None  # (t, speed) for its acceleration
         self._leader_yaw: float | None = None
-        self._leader_accel = math.nan
+        self._leader_accel = AccelerationEstimate()  # as a node estimates its own
         self._next_beat = 0.0
         self._next_leader = 0.0
         self.texts: list[Text] = []
@@ -805,15 +806,16 @@ class SitlPlatoon:
             return  # other systems, forwarded by the autopilot's router
         if kind == "HEARTBEAT":
             armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            sample = ModeSample(now, msg.custom_mode, armed, msg.system_status)
+            signed = bool(msg._header.incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED)
+            sample = ModeSample(now, msg.custom_mode, armed, msg.system_status, signed)
             previous = vehicle.heartbeat
             if msg.custom_mode == INITIALISING and (
                 previous is None or previous.custom_mode != INITIALISING
             ):
                 vehicle.boots += 1
             if previous is None or (
-                (previous.custom_mode, previous.armed, previous.system_status)
-                != (sample.custom_mode, sample.armed, sample.system_status)
+                (previous.custom_mode, previous.armed, previous.system_status, previous.signed)
+                != (sample.custom_mode, sample.armed, sample.system_status, sample.signed)
             ):
                 vehicle.modes.append(sample)
             vehicle.heartbeat, vehicle.last_heartbeat = sample, now
@@ -873,7 +875,8 @@ class SitlPlatoon:
         )
 
     def _leader_broadcast(self, leader: Vehicle, msg) -> None:
-        """The leader's companion computer: its state as V2V (the node's encoding)."""
+        """The leader's companion computer: its state as V2V, encoded and estimated as a node
+        does (:class:`~bridges.mavlink.v2v.AccelerationEstimate` on the autopilot's clock)."""
         if msg.get_srcSystem() != leader.sysid:
             return
         kind = msg.get_type()
@@ -883,15 +886,12 @@ class SitlPlatoon:
             yaw = self._leader_yaw
             speed = forward_speed(msg.vx, msg.vy, yaw)
             along = forward_speed(msg.x, msg.y, yaw)
-            now = time.monotonic()
-            if self._leader_state is not None and now > self._leader_state[0]:
-                raw = (speed - self._leader_state[1]) / (now - self._leader_state[0])
-                previous = raw if math.isnan(self._leader_accel) else self._leader_accel
-                self._leader_accel = previous + 0.5 * (raw - previous)  # ~0.05 s low-pass
-            self._leader_state = (now, speed)
+            accel = self._leader_accel.update(msg.time_boot_ms / 1000.0, speed)
             stamp = round(time.time() * 1e6)
             assert leader.leader_link is not None
-            leader.leader_link.send(v2v_message(stamp, along, speed, self._leader_accel))
+            leader.leader_link.send(
+                v2v_message(stamp, along, speed, math.nan if accel is None else accel)
+            )
             if self.leader_distance:
                 leader.leader_link.send(distance_message(stamp, 0.0))
 
@@ -1133,6 +1133,20 @@ class NodeLog:
             if t >= after and condition(mode, armed):
                 return t
         raise AssertionError(f"no such heartbeat after {after} in the node's tlog")
+
+
+def dataflash(vehicle: Vehicle, types: Sequence[str]) -> list:
+    """The messages of ``types`` in vehicle's newest DataFlash log (ArduPilot's own ``.BIN``;
+    ``TimeUS`` is its boot clock)."""
+    from pymavlink import DFReader
+
+    logs = sorted((vehicle.process.directory / "logs").glob("*.BIN"))
+    assert logs, f"no DataFlash log in {vehicle.process.directory / 'logs'}"
+    log = DFReader.DFReader_binary(str(logs[-1]))
+    messages = []
+    while (msg := log.recv_match(type=list(types))) is not None:
+        messages.append(msg)
+    return messages
 
 
 @contextlib.contextmanager
