@@ -246,8 +246,10 @@ def stop_process(process: subprocess.Popen, grace: float = 3.0) -> None:
         os.killpg(process.pid, signal.SIGKILL)  # whatever it left in its group
 
 
-def harness_params(*, rear: bool, max_range: float, sensor_unsigned: bool) -> str:
-    """The parameters the harness adds to ``rover.parm`` (and ``fast-start.parm``)."""
+def harness_params(*, front: bool, rear: bool, max_range: float, sensor_unsigned: bool) -> str:
+    """The parameters the harness adds to ``rover.parm`` (and ``fast-start.parm``). The leader
+    has no rangefinder (``front=False``): with arming checks on (EKF3 runs), a configured one
+    without data refuses arming ("Arm: Rangefinder 1: No Data")."""
     lines = [
         "# written by hil_tests/sitl/harness.py",
         "SERIAL4_PROTOCOL 2",  # the rangefinder's port: MAVLink 2 (the 4th MAVLink port: MAV4)
@@ -257,7 +259,8 @@ def harness_params(*, rear: bool, max_range: float, sensor_unsigned: bool) -> st
         # the radio (SERIAL2 = MAV3) carries the platoon's broadcasts, not telemetry streams
         *(f"MAV3_{group} 0" for group in STREAM_GROUPS),
     ]
-    for number, orientation in [(1, 0), (2, 4)] if rear else [(1, 0)]:
+    sensors = [(1, 0), (2, 4)] if rear else [(1, 0)]
+    for number, orientation in sensors if front else []:
         lines += [
             f"RNGFND{number}_TYPE 10",
             f"RNGFND{number}_ORIENT {orientation}",
@@ -633,17 +636,27 @@ class SitlPlatoon:
         defaults = [sitl_dir / "rover.parm"]
         if not ekf3:
             defaults.append(sitl_dir / "fast-start.parm")
-        params = self.workdir / "harness.parm"
-        params.write_text(harness_params(rear=rear, max_range=max_range, sensor_unsigned=True))
-        defaults.append(params)
         instances = free_instances(followers + 1)
         self.vehicles: list[Vehicle] = []
         for k, instance in enumerate(instances):
             directory = self.workdir / f"vehicle{k}"
             directory.mkdir(exist_ok=True)
             sysid = 1 + k
+            params = directory / "harness.parm"
+            params.write_text(
+                harness_params(
+                    front=k > 0,
+                    rear=rear and k < followers,
+                    max_range=max_range,
+                    sensor_unsigned=True,
+                )
+            )
             process = SitlProcess(
-                binary, instance=instance, sysid=sysid, directory=directory, defaults=defaults
+                binary,
+                instance=instance,
+                sysid=sysid,
+                directory=directory,
+                defaults=[*defaults, params],
             )
             ports = process.ports
             tlog = directory / "gcs.tlog" if tlogs else None

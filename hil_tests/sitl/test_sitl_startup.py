@@ -10,8 +10,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
+from pymavlink import mavutil
 from sitl_harness import INITIALISING, NodeLog, leader_profile
 
+from bridges.mavlink.engage import engage
 from bridges.mavlink.protocol import GUIDED
 from ppc_embedded import load_config
 
@@ -54,3 +57,74 @@ def test_power_up_start_survives_the_boot_revert(sitl_factory, nodes, tmp_path):
     low, high = platoon.gap_range(1, since=engaged)
     assert config.collision_gap < low and high < config.connectivity_gap, (low, high)
     assert "PPC1: engaged, front gap" in " | ".join(platoon.texts_from(follower.sysid, 191))
+
+
+def test_engage_survives_the_boot_revert(sitl_factory):
+    """``bridges.mavlink.engage.engage`` (the node's rule for other tools, e.g. ``ppc identify
+    mavlink --arm``) on a pymavlink connection opened while the autopilot boots."""
+    platoon = sitl_factory(1, start=False)
+    follower = platoon.vehicles[1]
+    assert follower.wire is not None
+    conn = mavutil.mavlink_connection(
+        follower.wire.url, source_system=255, source_component=190, dialect="ardupilotmega"
+    )
+    try:
+        platoon.start()
+        system = engage(conn, mode=GUIDED, arm=True, deadline=60.0, log=lambda text: None)
+        assert system == follower.sysid
+        assert platoon.held(1, lambda beat: beat.custom_mode == GUIDED and beat.armed, 4.0)
+    finally:
+        conn.close()
+    modes = [m.custom_mode for m in follower.modes]
+    assert modes[0] == INITIALISING, modes
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="ppc_embedded/sim/identify.py (helper D) does not call engage() yet: it takes one "
+    "GUIDED heartbeat during INITIALISING as done (see /work/coord/node-to-design.md)",
+)
+def test_identify_survives_the_boot_revert(sitl_factory):
+    """Live ``ppc identify mavlink --arm`` started while the autopilot boots: a short step."""
+    from ppc_embedded.sim.identify import step_test
+
+    platoon = sitl_factory(1)  # booting now; identify connects at once
+    follower = platoon.vehicles[1]
+    assert follower.wire is not None
+    recording = step_test(
+        follower.wire.url,
+        steps=(0.5,),
+        hold=2.0,
+        arm=True,
+        max_speed=1.0,
+        max_distance=10.0,
+        log=lambda text: None,
+    )
+    assert len(recording.t) > 60 and max(recording.speed) > 0.3
+
+
+def test_ekf3_platoon_waits_for_the_estimator(sitl_factory, nodes):
+    """f. Without fast-start.parm (EKF3, as on a real rover): arming is refused until EKF3 uses
+    the GPS (~40 s); two nodes started at power-up keep asking with back-off (no give-up at
+    their 120 s deadline) and engage then; the leader starts; both followers drive."""
+    config = rover_config(2)
+    platoon = sitl_factory(2, start=False, ekf3=True)
+    started = [nodes.start(platoon, config, i, arm=True, set_mode=GUIDED) for i in (1, 2)]
+    platoon.start()
+    platoon.wait(lambda: all(n.state == "active" for n in started), 150.0, "both to engage")
+    engaged = platoon.now()
+    platoon.engage_leader(timeout=60.0)
+    platoon.drive_leader(leader_profile(wait=1.0, cruise=0.5, accel=0.5, stop_at=9.0))
+    platoon.wait(lambda: platoon.leader_time > 12.0, 30.0, "the leader's run")
+    nodes.stop()
+    assert engaged > 30.0, f"engaged {engaged:.0f} s after power-up: not EKF3's start-up?"
+    for node in started:
+        reports = " | ".join(node.reports)
+        assert "arm FAILED" in reports and "gave up" not in reports, reports
+    for i in (1, 2):
+        ticks = nodes.ticks[i]
+        assert not any(r.state == "fault" for r in ticks), list(started[i - 1].reports)
+        speeds = [s.speed for s in platoon.vehicles[i].truth if s.t > engaged]
+        assert max(speeds) > 0.3, f"follower {i} never drove"
+        low, high = platoon.gap_range(i, since=engaged)
+        assert config.collision_gap < low and high < config.connectivity_gap, (i, low, high)
