@@ -2,13 +2,17 @@
 """Set-up and the two everyday commands, with nothing but Python 3.10+ and pip.
 
     python3 tasks.py demo   # venv + install, then simulate config/paper_pf.yaml (summary, plots)
-    python3 tasks.py test   # venv + install, then the whole test suite (unit + HIL)
+    python3 tasks.py test   # venv + install, then the test suite (unit + HIL), without SITL
+    python3 tasks.py sitl   # the HIL tests on real ArduPilot Rover SITL (real time, ~5 min)
 
 Other targets: ``lint`` (ruff), ``bench`` (benchmarks), ``verdicts`` (``ppc check`` every shipped
 config and write its verdict record beside it), ``install`` (build the wheel, install it with
 one bus extra into fresh venvs outside the checkout, run a plant and nodes from there), ``vcan``
 (CAN HIL tests on a real SocketCAN vcan0 inside a throwaway QEMU VM; needs root for apt), ``arm64``
-(the unit tests and the CAN HIL subset on aarch64: a Debian arm64 root fs under qemu-user). The
+(the unit tests and the CAN HIL subset on aarch64: a Debian arm64 root fs under qemu-user),
+``sitl`` (``hil_tests/sitl``: the node on real ArduPilot Rover SITL, from ``$ARDUPILOT_SITL`` or
+``../shared/ardupilot-sitl/``; real time, so one SITL run at a time: the tests take
+``flock /tmp/ppc-sitl.lock`` themselves). The
 venv is ``.venv`` (or ``$PPC_VENV``); it is (re)installed when pyproject.toml is newer than its
 stamp.
 """
@@ -86,7 +90,9 @@ def main(argv: list[str]) -> None:
     if target == "demo":
         run(BIN / "ppc", "simulate", "config/paper_pf.yaml", "--out", "out/demo", *rest)
     elif target == "test":
-        run(PYTHON, "-m", "pytest", *rest)
+        run(PYTHON, "-m", "pytest", "-m", "not sitl", *rest)
+    elif target == "sitl":
+        run(PYTHON, "-m", "pytest", "-m", "sitl", "hil_tests/sitl", "--durations=0", *rest)
     elif target == "lint":
         run(BIN / "ruff", "check", ".")
         run(BIN / "ruff", "format", "--check", ".")
@@ -129,7 +135,7 @@ def main(argv: list[str]) -> None:
             *rest,
         )
     else:
-        targets = "demo, test, lint, bench, verdicts, install, vcan or arm64"
+        targets = "demo, test, sitl, lint, bench, verdicts, install, vcan or arm64"
         sys.exit(f"unknown target {target!r}: use {targets}")
 
 
