@@ -43,6 +43,12 @@ def test_options_reject_bad_times(name, value):
         NodeOptions(vehicle=1, url="udpout:127.0.0.1:1", **{name: value})
 
 
+@pytest.mark.parametrize("value", [-0.1, math.inf, math.nan])
+def test_options_reject_a_bad_stop_speed(value):
+    with pytest.raises(ValueError, match="stop_speed"):
+        NodeOptions(vehicle=1, url="udpout:127.0.0.1:1", stop_speed=value)
+
+
 @pytest.mark.parametrize("name", ["v2v_leader", "v2v_predecessor"])
 @pytest.mark.parametrize("value", [0, 256, -1])
 def test_options_reject_bad_v2v_system_ids(name, value):

@@ -112,6 +112,21 @@ def test_setpoint_without_reversing_never_goes_negative():
     assert msg.vx == 0.0 and msg.type_mask == 3527
 
 
+@pytest.mark.parametrize(
+    ("speed", "reversing", "sent"),
+    [
+        (0.05, False, 0.0),  # below the stop speed: ArduPilot's stop path, not its speed PID
+        (0.1, False, 0.1),
+        (0.3, False, 0.3),
+        (0.05, True, 0.05),  # reversing: the signed speed as it is
+        (-0.05, True, -0.05),
+    ],
+)
+def test_setpoint_below_the_stop_speed_is_a_stop_without_reversing(speed, reversing, sent):
+    msg = _roundtrip(p.setpoint_message(1, 1, 0, speed, reversing=reversing, stop_speed=0.1))
+    assert msg.vx == pytest.approx(sent, abs=1e-7)
+
+
 def test_setpoint_frame_and_non_finite():
     msg = p.setpoint_message(1, 1, 0, 0.1, frame=mavlink.MAV_FRAME_BODY_OFFSET_NED)
     assert msg.coordinate_frame == mavlink.MAV_FRAME_BODY_OFFSET_NED

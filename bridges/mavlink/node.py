@@ -152,6 +152,7 @@ class NodeOptions:
     arm_deadline: float = 120.0  # s of retrying --arm before giving up
     mode_deadline: float = 120.0  # s of retrying --set-mode before giving up
     reversing: bool = True
+    stop_speed: float = 0.1  # without reversing, v_d below this is sent as 0 (ATC_STOP_SPEED)
     frame: int = mavlink.MAV_FRAME_BODY_NED
     signing_key: bytes | None = field(default=None, repr=False)
     v2v_broadcast: bool = False  # send this vehicle's state (V2V_MESSAGE) every tick
@@ -166,6 +167,8 @@ class NodeOptions:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+        if not (math.isfinite(self.stop_speed) and self.stop_speed >= 0):
+            raise ValueError(f"stop_speed must be finite and >= 0, got {self.stop_speed!r}")
         for name in ("v2v_leader", "v2v_predecessor"):
             value = getattr(self, name)
             if value is not None and not 1 <= value <= 255:
@@ -694,6 +697,7 @@ class MavlinkNode(Background):
                 speed,
                 reversing=self.options.reversing,
                 frame=self.options.frame,
+                stop_speed=self.options.stop_speed,
             )
         )
         self.setpoints_sent += 1
@@ -804,6 +808,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="never command v < 0 (yaw_rate stays ignored; for rovers that must not back up)",
     )
+    parser.add_argument(
+        "--stop-speed",
+        type=float,
+        default=0.1,
+        help="with --no-reverse, send 0 for v_d below this [m/s] (ArduPilot's ATC_STOP_SPEED: "
+        "a small positive target can make its speed controller back up while it brakes)",
+    )
     parser.add_argument("--frame", choices=sorted(BODY_FRAMES), default="body_ned")
     parser.add_argument(
         "--v2v-broadcast",
@@ -845,6 +856,7 @@ def options_from(args: argparse.Namespace) -> NodeOptions:
             arm_deadline=args.arm_deadline,
             mode_deadline=args.mode_deadline,
             reversing=not args.no_reverse,
+            stop_speed=args.stop_speed,
             frame=BODY_FRAMES[args.frame],
             signing_key=signing_key_from(args),
             v2v_broadcast=args.v2v_broadcast,

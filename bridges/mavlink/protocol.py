@@ -147,16 +147,22 @@ def setpoint_message(
     *,
     reversing: bool = True,
     frame: int = mavlink.MAV_FRAME_BODY_NED,
+    stop_speed: float = 0.0,
 ) -> mavlink.MAVLink_set_position_target_local_ned_message:
     """The kinematic command v_d [m/s] along the body x axis (vy = vz = 0, yaw_rate = 0).
 
     Without ``reversing`` a negative speed would turn the rover around (see
-    :func:`velocity_type_mask`), so it is clipped to 0 instead.
+    :func:`velocity_type_mask`), so it is sent as 0 instead, and so is any speed below
+    ``stop_speed``: ArduPilot Rover runs a positive target through its speed PID
+    (``AR_AttitudeControl::get_throttle_out_speed``, which may drive the rover backwards while
+    it brakes: measured -0.08 m/s for 1.3 s on SITL), but a zero one through
+    ``get_throttle_out_stop`` (brakes to ``ATC_STOP_SPEED``, then cuts the motor: never
+    reverses).
     """
     if not math.isfinite(speed):
         raise ValueError(f"speed must be finite, got {speed!r}")
-    if not reversing:
-        speed = max(speed, 0.0)
+    if not reversing and speed < max(stop_speed, 0.0):
+        speed = 0.0
     return mavlink.MAVLink_set_position_target_local_ned_message(
         time_boot_ms & 0xFFFFFFFF,
         target_system,

@@ -70,7 +70,14 @@ def test_engage_survives_the_boot_revert(sitl_factory):
     )
     try:
         platoon.start()
-        system = engage(conn, mode=GUIDED, arm=True, deadline=60.0, log=lambda text: None)
+        system = engage(
+            conn,
+            mode=GUIDED,
+            arm=True,
+            deadline=60.0,
+            target_system=follower.sysid,  # the leader's heartbeats come in by radio too
+            log=lambda text: None,
+        )
         assert system == follower.sysid
         assert platoon.held(1, lambda beat: beat.custom_mode == GUIDED and beat.armed, 4.0)
     finally:
@@ -88,7 +95,9 @@ def test_identify_survives_the_boot_revert(sitl_factory):
     """Live ``ppc identify mavlink --arm`` started while the autopilot boots: a short step."""
     from ppc_embedded.sim.identify import step_test
 
-    platoon = sitl_factory(1)  # booting now; identify connects at once
+    platoon = sitl_factory(1, start=False)
+    platoon.radio.cut(1, 600.0)  # alone on its link: identify takes the first autopilot it hears
+    platoon.start()  # booting now; identify connects at once
     follower = platoon.vehicles[1]
     assert follower.wire is not None
     recording = step_test(
