@@ -478,6 +478,8 @@ class Radio:
             if self.is_cut(k, now) or self.random.random() < self.options.loss:
                 self.dropped += 1
                 continue
+            if len(queue) == queue.maxlen:  # full: the oldest frame is lost
+                self.dropped += 1
             queue.append((now + self.options.latency, frame))
 
     def flush(self, now: float) -> None:
