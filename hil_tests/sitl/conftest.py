@@ -1,7 +1,7 @@
 """Fixtures of the real-autopilot suite: SITL platoons and MAVLink nodes, always stopped.
 
 Every test here is marked ``sitl`` (``python3 tasks.py sitl`` runs them; ``tasks.py test``
-leaves them out). The session holds ``flock /tmp/ppc-sitl.lock`` while any of them runs.
+leaves them out). Each test that boots SITL holds ``flock /tmp/ppc-sitl.lock`` while it runs.
 """
 
 from __future__ import annotations
@@ -25,17 +25,25 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
 
 @pytest.fixture(scope="session")
-def sitl_binary() -> Iterator[Path]:
-    """The SITL binary (skip, or fail under CI, without one), with the SITL lock held."""
-    binary = sitl_or_skip()
-    with sitl_lock():
-        yield binary
+def sitl_binary() -> Path:
+    """The SITL binary (skip, or fail under CI, without one)."""
+    return sitl_or_skip()
 
 
 @pytest.fixture
-def sitl_factory(sitl_binary: Path, tmp_path: Path) -> Iterator[Callable[..., SitlPlatoon]]:
+def sitl_slot() -> Iterator[None]:
+    """The SITL lock, held for one test (others get a slot between tests)."""
+    with sitl_lock():
+        yield
+
+
+@pytest.fixture
+def sitl_factory(
+    sitl_binary: Path, sitl_slot: None, tmp_path: Path
+) -> Iterator[Callable[..., SitlPlatoon]]:
     """``make(followers, start=True, **options)``: a :class:`SitlPlatoon`, started unless
-    ``start=False`` (to connect nodes before the autopilots power up); stopped at teardown."""
+    ``start=False`` (to connect nodes before the autopilots power up); stopped at teardown,
+    before the test's SITL lock is released."""
     created: list[SitlPlatoon] = []
 
     def make(followers: int, *, start: bool = True, **options) -> SitlPlatoon:
