@@ -1,5 +1,6 @@
 """simulation.vehicle response models: dead time, second order, limits, defaults, validation."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -59,6 +60,37 @@ def test_acceleration_limit_and_speed_limit():
     vehicle = VehicleSpec(max_speed=1.5, motor_lag=0.01, max_accel=0.5)
     v = speed_response(vehicle, STEP, step_command(to=3.0))
     assert (np.diff(v) / 0.01).max() == pytest.approx(0.5, rel=0.02) and v.max() <= 1.5
+
+
+def test_a_stop_ends_in_coasting_below_stop_speed():
+    """ArduPilot's stop controller: braking at the decel limit until ATC_STOP_SPEED, then the
+    motor is cut and the speed decays with coast_time (measured on SITL: 0.1 m/s, 2 s)."""
+    command = np.where(STEP < 2.0, 1.0, 0.0)
+    vehicle = VehicleSpec(
+        max_speed=5.0,
+        motor_lag=0.05,
+        max_decel=1.0,
+        stop_at_zero=True,
+        stop_speed=0.1,
+        coast_time=2.0,
+    )
+    v = speed_response(vehicle, STEP, command, v0=1.0)
+    start = np.searchsorted(STEP, 3.0 - 1e-9)  # the slewed set-point reaches 0 at 3 s
+    assert 0.0 < v[start] <= 0.1 and v[start - 20] > v[start] + 0.015  # braking, then not
+    later = STEP[start:] - STEP[start]
+    np.testing.assert_allclose(v[start:], v[start] * np.exp(-later / 2.0), rtol=1e-3)
+    assert v.min() >= 0.0
+    dead = dataclasses.replace(vehicle, stop_speed=0.0, coast_time=math.nan)
+    assert speed_response(dead, STEP, command, v0=1.0)[-1] < 1e-12  # no creeping without it
+
+
+def test_a_vehicle_that_never_reverses_takes_negative_set_points_as_zero():
+    command = np.where(STEP < 2.0, 1.0, -1.0)
+    forward = VehicleSpec(max_speed=5.0, motor_lag=0.1, max_decel=2.0, reverse=False)
+    v = speed_response(forward, STEP, command, v0=1.0)
+    assert v.min() >= 0.0 and v[-1] < 1e-3
+    assert speed_response(dataclasses.replace(forward, reverse=True), STEP, command)[-1] < -0.9
+    assert not forward.paper
 
 
 def test_slew_through_zero_decelerates_then_accelerates():
@@ -133,6 +165,12 @@ def test_dynamic_actuator_lag_dead_time_and_force_rate(paper_pf):
         ({"max_accel": 0}, "max_accel"),
         ({"max_decel": "fast"}, "max_decel"),
         ({"stop_at_zero": 1}, "stop_at_zero"),
+        ({"stop_speed": 0.1, "coast_time": 2.0}, "stop_speed"),  # needs stop_at_zero
+        ({"stop_at_zero": True, "stop_speed": 0.1}, "coast_time"),  # required
+        ({"stop_at_zero": True, "coast_time": 2.0}, "coast_time"),  # needs stop_speed > 0
+        ({"stop_at_zero": True, "stop_speed": -0.1, "coast_time": 2.0}, "stop_speed"),
+        ({"stop_at_zero": True, "stop_speed": 0.1, "coast_time": 0}, "coast_time"),
+        ({"reverse": "no"}, "reverse"),
         ({"actuator_lag": 0.1}, "actuator_lag"),
         ({"force_rate": 10.0}, "force_rate"),
     ],

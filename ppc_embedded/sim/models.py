@@ -48,6 +48,8 @@ RESPONSE_PARAMETERS = (
     "max_accel",
     "max_decel",
     "lead_time",
+    "stop_speed",
+    "coast_time",
 )
 TIME_TOLERANCE = 1e-9  # s: delayed-command changes closer than this to a step boundary snap to it
 
@@ -292,9 +294,14 @@ class Actuation:
     desired speed), then a first-order (``v' = (r - v) / motor_lag``) or second-order speed
     response ``V/R = wn^2 (1 + lead s) / (s^2 + 2 zeta wn s + wn^2)`` (``lead`` > 0: the zero of
     a PI speed loop, overshoot with a slow return), optionally stopping at a zero set-point
-    instead of reversing through it (``stop_at_zero``). Dynamic (force) vehicles: dead time, the
-    force slewed at ``force_rate``, then a first-order actuator lag (none when 0) into eq.
-    (nonlinear_dynamics). The defaults (no dead time, no limits, first order) are exactly the
+    instead of reversing through it (``stop_at_zero``); ArduPilot's stop controller ends a stop
+    below ``stop_speed`` (ATC_STOP_SPEED) by cutting the motor, and the vehicle then coasts,
+    ``v' = -v / coast_time`` (AR_AttitudeControl::get_throttle_out_stop). ``reverse = False``
+    is a node that never backs up: it sends 0 for set-points below 0, and below ``stop_speed``
+    when the vehicle has one (ArduPilot's speed controller overshoots into reverse from a small
+    positive target, its stop controller does not). Dynamic (force) vehicles: dead
+    time, the force slewed at ``force_rate``, then a first-order actuator lag (none when 0) into
+    eq. (nonlinear_dynamics). The defaults (no dead time, no limits, first order) are exactly the
     paper's vehicles.
     """
 
@@ -310,34 +317,60 @@ class Actuation:
             self.wn, self.zeta = vehicle.natural_frequency, vehicle.damping
             self.lead = vehicle.lead_time
             self.stops = vehicle.stop_at_zero
+            self.forward_only = not vehicle.reverse
+            self.stop_speed = vehicle.stop_speed
+            self.coast_time = vehicle.coast_time
             initial = np.array(v0, dtype=float)
             self.z = np.zeros_like(initial) if self.second_order else None  # acceleration
         else:
             self.rise = self.fall = vehicle.force_rate
             self.lag = vehicle.actuator_lag
             self.stops = False
+            self.stop_speed = 0.0
             initial = -followers.drag(np.asarray(v0, dtype=float))  # holds the initial speeds
             self.z = initial.copy() if self.lag > 0 else None  # the applied force
+        self.coasts = self.stops and bool(np.any(np.asarray(self.stop_speed) > 0))
         self.delay = CommandDelay(self.dead_time, initial)
         self.r = self.target(initial)
         self.direction = np.sign(self.r)  # of the last non-zero set-point (stop_at_zero)
         self.slewed = not (np.all(np.isinf(self.rise)) and np.all(np.isinf(self.fall)))
+        self.coasting = False  # per vehicle while coasting (set each step when ``coasts``)
 
     def target(self, command: np.ndarray) -> np.ndarray:
-        if self.kinematic:
-            return np.clip(command, -self.max_speed, self.max_speed)
-        return command
+        if not self.kinematic:
+            return command
+        target = np.clip(command, -self.max_speed, self.max_speed)
+        if self.forward_only:  # below the stop speed (or backwards) the node sends 0
+            return np.where(target < self.stop_speed, 0.0, target)
+        return target
+
+    def start_coasting(self, v: np.ndarray, target: np.ndarray) -> None:
+        """Mark the vehicles whose stop ends now: zero set-point (slewed and target) at or
+        below ``stop_speed``; their motor is cut, and the speed loop starts afresh after."""
+        self.coasting = (self.r == 0) & (target == 0) & (np.abs(v) <= self.stop_speed)
+        if self.z is not None:
+            self.z = np.where(self.coasting, 0.0, self.z)
 
     def derivative(self, t: float, v: np.ndarray, z, r: np.ndarray):
         """(v', z') for speeds ``v``, extra state ``z`` and the slewed command ``r``."""
+        if self.coasts:
+            dv, dz = self._speed_derivative(v, z, r)
+            coasting = self.coasting
+            return np.where(coasting, -v / self.coast_time, dv), (
+                None if dz is None else np.where(coasting, 0.0, dz)
+            )
         if self.kinematic:
-            if self.second_order:  # z = x' with v = x + lead x'
-                jerk = self.wn * self.wn * (r - v + self.lead * z) - 2.0 * self.zeta * self.wn * z
-                return z + self.lead * jerk, jerk
-            return (r - v) / self.lag, None
+            return self._speed_derivative(v, z, r)
         if z is None:
             return self.followers.acceleration(t, v, r), None
         return self.followers.acceleration(t, v, z), (r - z) / self.lag
+
+    def _speed_derivative(self, v: np.ndarray, z, r: np.ndarray):
+        """(v', z') of the kinematic speed response."""
+        if self.second_order:  # z = x' with v = x + lead x'
+            jerk = self.wn * self.wn * (r - v + self.lead * z) - 2.0 * self.zeta * self.wn * z
+            return z + self.lead * jerk, jerk
+        return (r - v) / self.lag, None
 
 
 def _step(x, h: float, k):
@@ -393,6 +426,8 @@ class Plant:
         speed = self.leader.speed
         f = act.derivative
         target = act.target(command)
+        if act.coasts:
+            act.start_coasting(self.v[1:], target)
         if act.slewed:
             r1 = act.r
             r2 = slew(r1, target, 0.5 * h, act.rise, act.fall)

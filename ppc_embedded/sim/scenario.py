@@ -26,6 +26,12 @@ simulation:
     lead_time: 0.0                    # T [s] of a zero: V/R = wn^2 (1 + T s) / (s^2 + 2 zeta wn
                                       #   s + wn^2), response second only (a PI speed loop)
     stop_at_zero: false               # a zero set-point brakes to a standstill, never reverses
+    stop_speed: 0.0                   # m/s (stop_at_zero only): braking ends below it, the motor
+                                      #   is cut and the vehicle coasts (ArduPilot ATC_STOP_SPEED)
+    coast_time: null                  # s, v' = -v / coast_time while coasting (stop_speed > 0)
+    reverse: true                     # false: a node that never backs up (ppc node mavlink
+                                      #   --no-reverse): set-points below 0, and below
+                                      #   stop_speed if set, act as 0
     max_accel: null                   # m/s^2 while |r| grows; null = unlimited
     max_decel: null                   # m/s^2 while |r| shrinks; null = unlimited
     # dynamic mode (force commands): slewed at force_rate, then a first-order actuator lag
@@ -91,6 +97,9 @@ class VehicleSpec:
     max_decel: float = math.inf
     lead_time: float = 0.0
     stop_at_zero: bool = False
+    stop_speed: float = 0.0
+    coast_time: float = math.nan
+    reverse: bool = True
     actuator_lag: float = 0.0
     force_rate: float = math.inf
 
@@ -102,6 +111,7 @@ class VehicleSpec:
             self.dead_time == 0
             and self.response == "first"
             and not self.stop_at_zero
+            and self.reverse
             and math.isinf(self.max_accel)
             and math.isinf(self.max_decel)
             and self.actuator_lag == 0
@@ -118,7 +128,11 @@ KINEMATIC_ONLY = (
     "max_accel",
     "max_decel",
     "stop_at_zero",
+    "stop_speed",
+    "coast_time",
+    "reverse",
 )
+STOP_ONLY = ("stop_speed", "coast_time")
 SECOND_ORDER_ONLY = ("natural_frequency", "damping", "lead_time")
 DYNAMIC_ONLY = ("actuator_lag", "force_rate")
 
@@ -257,11 +271,32 @@ class _SpecParser:
                 found[key] = self.number(v[key], f"vehicle.{key}", gt=0)
         found["max_accel"] = self.limit(v, "max_accel")
         found["max_decel"] = self.limit(v, "max_decel")
-        stops = v.get("stop_at_zero", False)
-        if not isinstance(stops, bool):
-            raise self.error("vehicle.stop_at_zero", f"must be true or false, got {stops!r}")
-        found["stop_at_zero"] = stops
+        for key in ("stop_at_zero", "reverse"):
+            value = v.get(key, key == "reverse")
+            if not isinstance(value, bool):
+                raise self.error(f"vehicle.{key}", f"must be true or false, got {value!r}")
+            found[key] = value
+        found.update(self.coasting(v, found["stop_at_zero"]))
         return found
+
+    def coasting(self, v: dict[str, Any], stops: bool) -> dict[str, float]:
+        """``stop_speed`` and ``coast_time``: how a stopping vehicle ends its stop."""
+        if not stops:
+            for key in STOP_ONLY:
+                if key in v:
+                    raise self.error(f"vehicle.{key}", "only with stop_at_zero: true")
+            return {}
+        speed = self.number(v.get("stop_speed", 0.0), "vehicle.stop_speed", ge=0)
+        if speed == 0:
+            if "coast_time" in v:
+                raise self.error("vehicle.coast_time", "only with stop_speed > 0")
+            return {"stop_speed": 0.0}
+        if "coast_time" not in v:
+            raise self.error("vehicle.coast_time", "required by stop_speed > 0")
+        return {
+            "stop_speed": speed,
+            "coast_time": self.number(v["coast_time"], "vehicle.coast_time", gt=0),
+        }
 
     def parse(self) -> SimulationSpec:
         unknown = sorted(set(self.data) - _SECTIONS, key=str)
