@@ -1,37 +1,13 @@
-# ArduPilot Rover followers at 50 Hz (speed set-points over MAVLink; inputs at the
-# autopilot's 20 Hz at most: simulation.sensor.rate_hz 20) behind a leader accelerating to 1 m/s
-# (ardupilot_rover_leader.csv: standing for 15 s, then 1 m/s^2 to 1 m/s), 1 cm range noise.
-# simulation.vehicle: `ppc identify tests/data/ardupilot-rover-sitl-speed-steps.csv
-#   --max-speed 2.5` (second order with a zero, set-point slewed at ~1 m/s^2, stops at a
-#   zero set-point; RMS speed error 0.0125 m/s on the ArduPilot Rover SITL trace).
-# Without feed-forward the funnel term must produce the leader's 1 m/s itself and `ppc
-#   tune` is infeasible on this vehicle (phase margin 42 deg < 45 at the widest funnel of
-#   this geometry). cooperative.leader_speed (V2V) carries the leader's speed; the
-#   predecessor's speed instead was measured string-unstable (funnel lost at 4-7 s with 4
-#   followers: each rover's 30% overshoot adds up). fallback_kp: the same 0.8 1/s loop on
-#   the wide fallback funnel (the default 20 destabilises this vehicle at start-up).
-# The leader starts only once the funnels have converged (on the emulated ArduPilot the nodes
-#   engage in GUIDED seconds before the leader moves): the rover's ~1 m/s^2 set-point slew then
-#   lags the leader's ramp, which a narrow steady funnel cannot absorb. The earlier 0.091 m
-#   design, tuned with the leader starting 2 s after engagement, lost its funnel 6 s after
-#   engaging in hil_tests/mavlink/test_mavlink_ardupilot_config.py; this one is tuned on the
-#   late start (leader_accel feed-forward of 0.5 or 1 s did not change the result).
-# simulation.vehicle.dead_time 0.1 s is not the rover's: it is the MAVLink path (a streamed
-#   sample up to one period old, the set-point applied one autopilot step later). Without it
-#   the 0.85 m design held in simulation but oscillated and lost follower 4's funnel at 38 s
-#   on the emulated ArduPilot; with it, rho_inf = 1.28 m, and 1, 2, 4 followers of the 20 Hz
-#   config hold there for 60 s (hil_tests/mavlink/test_mavlink_ardupilot_config.py).
-# ppc check evidence (75 s, 3 seeds, margin 0.2; N via config.replace(vehicles=N)):
-#   N = 1: OK, closest 62.3%, gaps 2.058..2.756 m, peak 1.3 m/s
-#   N = 2: OK, closest 58.2%, gaps 2.032..2.762 m, peak 1.29 m/s
-#   N = 4: OK, closest 43.7%, gaps 1.939..2.835 m, peak 1.34 m/s
+# The 20 Hz rover config (ardupilot_rover_20hz.yaml: every comment there applies) for a 50 Hz
+# node; the autopilot's inputs stay at 20 Hz (simulation.sensor.rate_hz 20). Not run on SITL:
+# the 0.12 s dead time was fitted with a 20 Hz node.
 # Made by: ppc tune config/ardupilot_rover_50hz.yaml --rate 50 --v-max 2 --noise 0.01 --margin 0.2
 # Tuned by `ppc tune` for 50 Hz from config/ardupilot_rover_50hz.yaml.
-# Design rules: kp = 0.134815, position loop 0.7389 1/s
+# Design rules: kp = 0.0200915, position loop 0.2577 1/s (0.354 x the fastest the rules allow)
 # Evidence (simulated at 50 Hz, required margin 0.2):
-#   seed 1: funnels held, closest 47.0% of the width from an edge, peak |output| 1.31 m/s (at the limit on 0.00% of ticks), gaps 1.96..2.789 m
-#   seed 2: funnels held, closest 43.7% of the width from an edge, peak |output| 1.341 m/s (at the limit on 0.00% of ticks), gaps 1.939..2.835 m
-#   seed 3: funnels held, closest 46.8% of the width from an edge, peak |output| 1.315 m/s (at the limit on 0.00% of ticks), gaps 1.959..2.794 m
+#   seed 1: funnels held, closest 22.6% of the width from an edge, peak |output| 1.485 m/s (at the limit on 0.00% of ticks), gaps 1.975..2.588 m
+#   seed 2: funnels held, closest 22.2% of the width from an edge, peak |output| 1.487 m/s (at the limit on 0.00% of ticks), gaps 1.973..2.592 m
+#   seed 3: funnels held, closest 22.1% of the width from an edge, peak |output| 1.487 m/s (at the limit on 0.00% of ticks), gaps 1.973..2.59 m
 platoon:
   vehicles: 4
   architecture: pf
@@ -41,12 +17,12 @@ platoon:
   collision_gap: 0.5
   connectivity_gap: 6.0
 funnel:
-  rho_inf: 1.2814453125
+  rho_inf: 0.8376448446538323
   decay: 0.5
   m_lower: 1.5
   m_upper: 3.0
 gains:
-  kp: 0.1348154646049623
+  kp: 0.020091485723959978
   kv: 1.0
 limits:
   output: 2.0
@@ -54,7 +30,7 @@ guards:
   max_range: 8.0
   input_timeout: 0.3
 simulation:
-  duration: 75.0
+  duration: 45.0
   leader:
     profile: csv
     path: ardupilot_rover_leader.csv
@@ -62,7 +38,7 @@ simulation:
     gaps: 2.3
     speeds: 0.0
   vehicle:
-    dead_time: 0.1
+    dead_time: 0.12
     response: second
     natural_frequency: 1.425
     damping: 0.5173
@@ -70,6 +46,9 @@ simulation:
     max_accel: 0.9975
     max_decel: 0.9971
     stop_at_zero: true
+    stop_speed: 0.1
+    coast_time: 2.0
+    reverse: false
     max_speed: 2.5
   sensor:
     rate_hz: 20
@@ -77,5 +56,6 @@ simulation:
     max_range: 8.0
 cooperative:
   leader_speed: 1.0
+  leader_accel: 0.5
   fallback: hold
   fallback_kp: 0.8

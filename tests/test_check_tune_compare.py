@@ -10,13 +10,14 @@ from ppc_embedded.config import load_config, parse_config
 from ppc_embedded.law import funnel_term
 from ppc_embedded.sim.check import (
     PHASE_MARGIN,
+    STRING_GROWTH,
     check_config,
     estimate_loops,
     phase_margin,
     required_force,
 )
 from ppc_embedded.sim.scenario import VehicleSpec, simulation_spec
-from ppc_embedded.sim.tune import RULE_LEVELS, TUNE_PHASE_MARGIN, design, tune
+from ppc_embedded.sim.tune import FEEDFORWARD_LEVELS, RULE_LEVELS, design, tune
 from tests.conftest import CONFIG
 
 
@@ -149,14 +150,86 @@ def test_tune_will_not_go_below_checks_phase_margin():
 
 
 def test_shipped_rover_configs_pass_check():
-    """Leader-speed feed-forward: tune designs the fastest loop with a 60 deg phase margin."""
+    """Made by ppc tune on the SITL-calibrated model (leader speed fed forward whole): the loop
+    at e = 0 is FEEDFORWARD_LEVELS[3] of the fastest with 60 degrees; check agrees with 4
+    followers, with the delay margin and without string amplification."""
     for rate in (20, 50):
-        config = load_config(CONFIG / f"ardupilot_rover_{rate}hz.yaml").replace(vehicles=2)
-        report = check_config(config, seeds=1, margin=0.15, duration=20.0, jobs=1)
+        config = load_config(CONFIG / f"ardupilot_rover_{rate}hz.yaml")
+        report = check_config(config, seeds=1, margin=0.2, jobs=1)
         assert report.ok, report.format()
-        assert report.loops[0].phase_margin == pytest.approx(TUNE_PHASE_MARGIN, abs=0.5)
-        candidate = design(config, rate, config.funnels[0].rho_inf, 2.0)
-        assert candidate.kp == pytest.approx(config.kp[0], rel=1e-6)
+        assert report.delayed and all(run["held"] for run in report.delayed)
+        assert report.simulated[0]["amplification"] <= 1.0 + STRING_GROWTH
+        matches = [
+            level
+            for level in FEEDFORWARD_LEVELS
+            if design(config, rate, config.funnels[0].rho_inf, 2.0, level).kp
+            == pytest.approx(config.kp[0], rel=1e-6)
+        ]
+        assert matches and matches[0].gain_scale < 1.0
+
+
+ISSUE_18 = DATA / "sitl" / "ardupilot_rover_20hz_issue18.yaml"
+
+
+def on_sitl_model(config, reverse: bool):
+    """``config``'s controller in the world measured on ArduPilot Rover SITL: the shipped rover
+    config's simulation section (rover fitted to SITL recordings, path delay fitted to a SITL
+    platoon run, the leader a rover too); ``reverse``: the node without --no-reverse."""
+    world = load_config(ROVER).raw["simulation"]
+    leader = {"profile": "csv", "path": str(CONFIG / "ardupilot_rover_leader.csv")}
+    vehicle = {**world["vehicle"], "reverse": reverse}
+    return config.replace("simulation", vehicle=vehicle, leader=leader, duration=45.0)
+
+
+def test_the_issue_18_config_passed_check_on_its_own_model():
+    config = load_config(ISSUE_18).replace(vehicles=2)
+    assert check_config(config, seeds=1, margin=0.2, duration=30.0, jobs=1).ok
+
+
+@pytest.mark.parametrize(
+    ("reverse", "followers", "ok"),
+    [(True, 1, True), (True, 2, False), (False, 4, False)],
+)
+def test_check_rejects_what_failed_on_sitl(reverse, followers, ok):
+    """Issue 18 on SITL, the shipped config of then: follower 1 held, follower 2 lost its funnel
+    (reversing); with 4 followers 3 and 4 lost theirs, also with --no-reverse."""
+    config = on_sitl_model(load_config(ISSUE_18).replace(vehicles=followers), reverse)
+    report = check_config(config, seeds=1, margin=0.2, jobs=1)
+    assert report.ok == ok, report.format()
+    if not ok:  # lost on the nominal model already, not only with the delay margin
+        assert any("funnel lost" in r and "dead time" not in r for r in report.reasons)
+
+
+def designed(followers: int, level: int, rho_inf: float):
+    config = load_config(ROVER).replace(vehicles=followers)
+    candidate = design(config, 20.0, rho_inf, 2.0, FEEDFORWARD_LEVELS[level])
+    config = config.replace("funnel", rho_inf=rho_inf)
+    return config.replace("gains", kp=candidate.kp)
+
+
+def test_the_delay_margin_decides_on_a_delayed_vehicle():
+    """One follower, the 60-degree loop, a narrow funnel: held with 23% to spare on the fitted
+    delay, lost with one input period (50 ms) more."""
+    report = check_config(designed(1, 0, 0.9), seeds=1, margin=0.2, jobs=1)
+    assert report.simulated[0]["held"] and report.simulated[0]["margin"] >= 0.2
+    assert not report.delayed[0]["held"]
+    assert not report.ok and all("50 ms more dead time" in r for r in report.reasons)
+
+
+def test_string_amplification_decides_on_a_delayed_vehicle():
+    """Two followers, the 60-degree loop, held with margin but the errors grow down the string;
+    the same funnel with the loop at 1/sqrt 2 of it passes."""
+    report = check_config(designed(2, 0, 1.5), seeds=1, margin=0.2, jobs=1)
+    assert report.simulated[0]["held"] and report.simulated[0]["margin"] >= 0.2
+    assert report.simulated[0]["amplification"] > 1.3
+    assert not report.ok and any("string-unstable" in r for r in report.reasons)
+    assert check_config(designed(2, 1, 1.5), seeds=1, margin=0.2, jobs=1).ok
+
+
+def test_the_papers_vehicles_get_no_delay_margin_or_string_rule(robots):
+    report = check_config(robots.replace("simulation", duration=3.0), seeds=1, jobs=1)
+    assert report.delayed == []
+    assert not any("string" in r or "dead time" in r for r in report.reasons)
 
 
 @pytest.mark.parametrize("name", ["large_pf_100hz.yaml", "large_pf_relay_100hz.yaml"])

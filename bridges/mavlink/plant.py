@@ -5,8 +5,10 @@ One emulated autopilot per follower (:class:`~bridges.mavlink.autopilot.RoverAut
 system id and UDP port on 127.0.0.1 (``udpin``: it answers whoever talks to it). The physics
 is :mod:`ppc_embedded.sim.models` through ``build_plant`` / ``Plant.advance``: the scripted
 leader, the followers' speed response of ``simulation.vehicle`` (first or second order, dead
-time, acceleration limits) and the ``RangeSensor`` of ``simulation.sensor``, one for the front
-and one for the rear of every rover; the autopilots only turn set-points into speed targets.
+time, acceleration limits, ArduPilot's stop controller; ``reverse: false`` is left to the
+nodes, whose ``--no-reverse`` it stands for) and the ``RangeSensor`` of ``simulation.sensor``,
+one for the front and one for the rear of every rover; the autopilots only turn set-points
+into speed targets.
 Each rover streams HEARTBEAT (1 Hz), ATTITUDE, LOCAL_POSITION_NED and DISTANCE_SENSOR (front:
 orientation 0, rear: ``rear_orientation``) at the rates the node asks for and the autopilot
 grants (the stock 1 Hz until then), keeping each stream's phase.
@@ -36,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import logging
 import math
 import time
@@ -131,6 +134,9 @@ class MavlinkRoverPlant(Background):
         if not 1 <= sysid_base <= 255 - n:
             raise ValueError(f"sysid_base must leave room for {n + 1} system ids in 1..255")
         spec = simulation_spec(config)
+        # the emulated rover backs up when told to: never reversing is the node's part
+        # (--no-reverse, what simulation.vehicle.reverse: false stands for in the simulator)
+        spec = dataclasses.replace(spec, vehicle=dataclasses.replace(spec.vehicle, reverse=True))
         sensor = spec.sensor
         if not math.isfinite(sensor.max_range):
             raise ConfigError(

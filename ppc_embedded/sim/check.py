@@ -30,6 +30,24 @@ Two pieces of evidence, and a verdict with its reasons:
 2. **Simulation at the configured rate** over ``--seeds`` vehicle draws with the configured sensor
    model: funnels held with at least ``--margin`` of their width to spare, the peak ``abs(u)``
    or ``abs(v)`` against ``limits.output``.
+3. **A delay margin** (kinematic vehicles with a dead time or a second-order response): the same
+   seeds once more with one input period (``simulation.sensor.rate_hz``, else the tick) of dead
+   time added. The funnel gain grows toward the funnel's edges, so a loop with its phase margin
+   at ``e = 0`` can still ring once a transient takes the error out to where the local gain is
+   several times larger, and there one input period of delay decides. Measured on ArduPilot
+   Rover SITL (issue 18): the path delay of a streamed input varies by about a period (stream
+   intervals 40/60 ms, rangefinder latency 22-82 ms p10-p90), and the shipped 2-follower design
+   held in simulation with the fitted 0.12 s but lost follower 2's funnel on SITL. A funnel lost
+   there, or any other criterion failed there, is a NO: the design would meet them only with
+   exactly the modelled delay.
+4. **String stability** (the same vehicles, two or more followers): the spacing errors after
+   ``t_s`` must not grow down the string, neither their peaks nor their energy
+   (:mod:`ppc_embedded.sim.metrics`: ``amplification_inf`` and ``amplification_l2``), as the
+   definition has it (Ploeg et al. 2014: ``||e_i|| <= ||e_{i-1}||``), within
+   ``STRING_GROWTH`` for the sensor noise: these followers are one vehicle model (the metrics'
+   10% tolerance is for the paper's heterogeneous vehicles). On SITL the designs that passed 1 and 2
+   followers and failed with 4 were the string-amplifying ones (issue 18: followers 3 and 4 lost
+   their funnels; with the 60-degree loop at e = 0 the simulated peaks grew 0.27 -> 0.51 m).
 """
 
 from __future__ import annotations
@@ -54,18 +72,23 @@ __all__ = [
     "add_arguments",
     "carried_share",
     "check_config",
+    "delay_margin_runs",
     "delayed_or_resonant",
     "estimate_loops",
     "loop_delay",
     "phase_margin",
+    "realistic",
     "required_force",
     "run",
+    "run_problems",
     "simulate_seeds",
+    "string_amplifies",
 ]
 
 CLEAN_LOOP = 1.5  # g T recommended for a sampled first-order loop
 UNSTABLE_LOOP = 2.0  # g T at which that loop is unstable: a NO
 PHASE_MARGIN = 45.0  # degrees: the least a kinematic position loop may have
+STRING_GROWTH = 0.02  # the spacing errors may grow this much down the string (sensor noise)
 
 
 def loop_delay(spec: SimulationSpec, rate_hz: float) -> float:
@@ -122,6 +145,7 @@ class CheckReport:
     loops: list[LoopEstimate]
     required_rate: float
     simulated: list[dict] = field(default_factory=list)
+    delayed: list[dict] = field(default_factory=list)  # the same seeds with the delay margin
     reasons: list[str] = field(default_factory=list)  # why not: any one makes the verdict NO
     warnings: list[str] = field(default_factory=list)  # worth knowing, not a NO
 
@@ -137,6 +161,7 @@ class CheckReport:
             "required_rate_hz": self.required_rate,
             "loops": [dataclasses.asdict(loop) for loop in self.loops],
             "simulated": self.simulated,
+            "delay_margin": self.delayed,
             "reasons": self.reasons,
             "warnings": self.warnings,
         }
@@ -160,6 +185,12 @@ class CheckReport:
                 )
                 + f", peak |output| {run['peak']:.4g} (saturated "
                 f"{100 * run['saturated']:.2f}% of ticks)"
+            )
+        for run in self.delayed:
+            lines.append(
+                f"  seed {run['seed']} with {1000 * run['added_delay']:.0f} ms more dead time: "
+                f"funnels {'held' if run['held'] else 'LOST'}, closest "
+                f"{100 * run['margin']:.1f}%, gaps {run['min_gap']:.3f}..{run['max_gap']:.3f} m"
             )
         lines.append("verdict: " + ("OK" if self.ok else "NO"))
         lines += [f"  - {reason}" for reason in self.reasons]
@@ -336,6 +367,7 @@ def simulate_seed(job: tuple) -> dict:
 
     config, spec, seed = job
     m = simulate(config, dataclasses.replace(spec, seed=seed), record_hz=10.0).metrics
+    amplification = max(float(m.amplification_inf), float(m.amplification_l2))  # NaN: too short
     first = np.nanmin(m.first_violation) if not m.funnel_held.all() else None
     return {
         "seed": seed,
@@ -346,6 +378,7 @@ def simulate_seed(job: tuple) -> dict:
         "saturated": float(m.saturated_fraction.max()),
         "min_gap": float(m.min_gap.min()),
         "max_gap": float(m.max_gap.max()),
+        "amplification": None if math.isnan(amplification) else amplification,
     }
 
 
@@ -366,6 +399,76 @@ def simulate_seeds(
 
     results = run_many(simulate_seed, work, scheduler=scheduler, workers=jobs, progress=False)
     return values_or_raise(results, lambda index: f"seed {work[index][2]}")
+
+
+def input_period(spec: SimulationSpec, rate_hz: float) -> float:
+    """One period of the slower of the range sensor and the tick [s]: the delay margin."""
+    sensor = spec.sensor.rate_hz
+    return 1.0 / min(rate_hz, sensor) if sensor is not None else 1.0 / rate_hz
+
+
+def run_problems(
+    config: PlatoonConfig, spec: SimulationSpec, run: dict, margin: float
+) -> list[str]:
+    """Why one simulated seed (or its delay-margin run, ``added_delay``) makes the verdict NO."""
+    added = run.get("added_delay", 0.0)
+    where = (
+        f"seed {run['seed']}"
+        if not added
+        else f"seed {run['seed']} with {1000 * added:.0f} ms more dead time "
+        f"({1000 * (spec.vehicle.dead_time + added):.0f} ms, the delay margin)"
+    )
+    problems = []
+    if not run["held"]:
+        problems.append(
+            f"{where}: funnel lost at t = {run['first_violation']:.3f} s in simulation at "
+            f"{config.rate_hz:g} Hz"
+        )
+    elif run["margin"] < margin:
+        problems.append(
+            f"{where}: funnel margin {100 * run['margin']:.1f}% < required {100 * margin:.0f}% "
+            "under the configured sensor noise"
+        )
+    if run["min_gap"] <= config.collision_gap or run["max_gap"] >= config.connectivity_gap:
+        problems.append(f"{where}: gap limits violated")
+    if string_amplifies(config, spec, run):
+        problems.append(
+            f"{where}: string-unstable: the spacing errors grow down the string "
+            f"(x {run['amplification']:.3g} > 1 + {STRING_GROWTH:g}); on a real autopilot the "
+            "tail loses its funnels first (lower kp)"
+        )
+    return problems
+
+
+def realistic(config: PlatoonConfig, spec: SimulationSpec) -> bool:
+    """Kinematic vehicles with a dead time or a second-order response: where the phase margin,
+    the delay margin and string stability decide (the paper's vehicles keep their verdicts)."""
+    return config.mode == "kinematic" and delayed_or_resonant(spec.vehicle)
+
+
+def string_amplifies(config: PlatoonConfig, spec: SimulationSpec, run: dict) -> bool:
+    """A run whose peak spacing errors grow down the string (module doc, 4)."""
+    growth = run["amplification"]  # None: no tick after t_s, nothing to judge
+    return realistic(config, spec) and config.vehicles > 1 and (growth or 1.0) > 1 + STRING_GROWTH
+
+
+def delay_margin_runs(
+    config: PlatoonConfig,
+    spec: SimulationSpec,
+    seeds: int,
+    jobs: int = 1,
+    scheduler: str | None = None,
+) -> list[dict]:
+    """:func:`simulate_seeds` with one :func:`input_period` more dead time (module doc, 3), for
+    kinematic vehicles with a dead time or a second-order response; [] for the others."""
+    if not realistic(config, spec):
+        return []
+    added = input_period(spec, config.rate_hz)
+    vehicle = dataclasses.replace(spec.vehicle, dead_time=spec.vehicle.dead_time + added)
+    runs = simulate_seeds(
+        config, dataclasses.replace(spec, vehicle=vehicle), seeds, jobs, scheduler
+    )
+    return [{**run, "added_delay": added} for run in runs]
 
 
 def check_config(
@@ -407,19 +510,9 @@ def check_config(
             )
     if simulate:
         report.simulated = simulate_seeds(config, spec, seeds, jobs, scheduler)
-        for run in report.simulated:
-            if not run["held"]:
-                report.reasons.append(
-                    f"seed {run['seed']}: funnel lost at t = {run['first_violation']:.3f} s "
-                    f"in simulation at {config.rate_hz:g} Hz"
-                )
-            elif run["margin"] < margin:
-                report.reasons.append(
-                    f"seed {run['seed']}: funnel margin {100 * run['margin']:.1f}% < required "
-                    f"{100 * margin:.0f}% under the configured sensor noise"
-                )
-            if run["min_gap"] <= config.collision_gap or run["max_gap"] >= config.connectivity_gap:
-                report.reasons.append(f"seed {run['seed']}: gap limits violated")
+        report.delayed = delay_margin_runs(config, spec, seeds, jobs, scheduler)
+        for run in report.simulated + report.delayed:
+            report.reasons += run_problems(config, spec, run, margin)
         peak = max((run["peak"] for run in report.simulated), default=0.0)
         saturated = max((run["saturated"] for run in report.simulated), default=0.0)
         if saturated > 0:
@@ -493,6 +586,7 @@ def record_report(config: PlatoonConfig, report: CheckReport, path: Path | None 
         rate_hz=config.rate_hz,
         margins=[run["margin"] for run in runs],
         seeds=[run["seed"] for run in runs],
-        evidence=f"ppc check, {len(runs)} seeds",
+        evidence=f"ppc check, {len(runs)} seeds"
+        + (f" (+ {len(report.delayed)} with the delay margin)" if report.delayed else ""),
         path=path,
     )

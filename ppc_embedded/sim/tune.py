@@ -22,11 +22,18 @@ The documented search:
    ``rho_inf`` starts at ``NOISE_FUNNEL`` sensor-noise deviations and no lower than the
    config's own (the rules do not bound it then; the simulation does). Three sets of shares
    (``RULE_LEVELS``, from aggressive to conservative) are tried and the passing design with
-   the smallest ``rho_inf`` wins.
+   the smallest ``rho_inf`` wins. A kinematic design whose feed-forward carries the leader's
+   whole speed tries instead the fastest loop the rules allow, then ``FEEDFORWARD_LEVELS`` of it
+   (steps of 1/sqrt 2, the same rule of the smallest ``rho_inf``; a tie goes to the faster
+   loop): the funnel gain grows toward the funnel's edges, so the loop at ``e = 0`` must leave
+   room for the transients (measured on ArduPilot Rover SITL, issue 18: the 60-degree loop lost
+   follower 2's funnel).
 2. **Evidence by simulation** at the tick rate over ``--seeds`` vehicle draws, with the sensor
    noise: funnels held with ``--margin`` to spare, outputs within ``--u-max``/``--v-max``, gaps
-   within limits. Failing candidates get a wider ``rho_inf`` (x 1.5) until one passes, then
-   bisection tightens it again (``--refine`` steps). Seeds run in parallel over the cores.
+   within limits, and held again with the delay margin of ``ppc check``
+   (:func:`~ppc_embedded.sim.check.delay_margin_runs`). Failing candidates get a wider
+   ``rho_inf`` (x 1.5) until one passes, then bisection tightens it again (``--refine``
+   steps). Seeds run in parallel over the cores.
 3. The result is written as YAML with the evidence (margins, peaks, the rule values) as
    comments, or the tool says which constraint made the spec infeasible.
 """
@@ -45,18 +52,20 @@ from ppc_embedded.law import funnel_term
 from ppc_embedded.sim.check import (
     PHASE_MARGIN,
     carried_share,
+    delay_margin_runs,
     delayed_or_resonant,
     funnel_slope,
     leader_envelope,
     loop_delay,
     phase_margin,
     required_force,
+    run_problems,
     simulate_seeds,
 )
 from ppc_embedded.sim.scenario import simulation_spec, with_sensor
 from ppc_embedded.verdict import write_verdict
 
-__all__ = ["Candidate", "add_arguments", "design", "run", "tune"]
+__all__ = ["FEEDFORWARD_LEVELS", "Candidate", "add_arguments", "design", "run", "tune"]
 
 TUNE_PHASE_MARGIN = PHASE_MARGIN + 15.0  # degrees: what tune designs for (check accepts 45)
 NOISE_FUNNEL = 5.0  # with full feed-forward: rho_inf of at least this many noise deviations
@@ -72,6 +81,7 @@ class Rules:
     position_share: float = 0.5  # position loop gain <= this * rate
     velocity_share: float = 0.5  # velocity loop gain <= this * rate
     velocity_operating: float = 0.5  # velocity stage: worst-case force at this / funnel edge
+    gain_scale: float = 1.0  # kinematic, full feed-forward: share of the fastest loop at e = 0
 
 
 # tried in this order; the one that passes with the smallest rho_inf wins
@@ -80,6 +90,9 @@ RULE_LEVELS = (
     Rules(0.5, 0.5, 0.5, 0.5),
     Rules(0.5, 0.25, 0.25, 0.3),
 )
+# kinematic, the leader's speed fed forward whole: the loop at e = 0, from the fastest the rules
+# allow down in steps of 1/sqrt 2 (the passing one with the smallest rho_inf wins)
+FEEDFORWARD_LEVELS = tuple(Rules(gain_scale=2.0 ** (-k / 2)) for k in range(4))
 
 
 @dataclasses.dataclass
@@ -90,6 +103,7 @@ class Candidate:
     c: float | None = None
     position_gain: float = math.nan
     velocity_gain: float = math.nan
+    scale: float = 1.0  # Rules.gain_scale it was designed with
     problem: str = ""  # a hard constraint fails: no gains at all
     warning: str = ""  # a design rule fails: the simulation decides
 
@@ -149,9 +163,9 @@ def design(
     coupling = 4.0 if config.architecture == "bd" else 1.0
     share = carried_share(config)
     if share <= 0 and config.mode == "kinematic":  # feed-forward carries the leader's speed
-        position_gain = _fastest_position_gain(spec, rate, rules)
+        position_gain = rules.gain_scale * _fastest_position_gain(spec, rate, rules)
         kp = position_gain / (coupling * funnel_slope(0.0, floor, m_lower, m_upper))
-        candidate = Candidate(rho_inf, kp, position_gain=position_gain)
+        candidate = Candidate(rho_inf, kp, position_gain=position_gain, scale=rules.gain_scale)
         if rho_inf < NOISE_FUNNEL * spec.sensor.noise:
             candidate.warning = f"rho_inf < {NOISE_FUNNEL:g} sensor noise deviations"
         return candidate
@@ -231,15 +245,18 @@ def _smallest_designable(config, rate, u_max, rules: Rules) -> Candidate:
     return design(config, rate, high, u_max, rules)
 
 
+def _growth(runs: list[dict]) -> float:
+    """The largest string amplification of the runs (NaN: too short to tell)."""
+    values = [r["amplification"] for r in runs if r["amplification"] is not None]
+    return max(values, default=math.nan)
+
+
 def _passes(config, runs, margin) -> bool:
-    """Funnels held with the margin (with the actuator limit applied), gaps within limits."""
-    return all(
-        r["held"]
-        and r["margin"] >= margin
-        and r["min_gap"] > config.collision_gap
-        and r["max_gap"] < config.connectivity_gap
-        for r in runs
-    )
+    """``ppc check``'s rules for the simulated seeds (and their delay-margin runs): funnels held
+    with the margin (with the actuator limit applied), gaps within limits, no string
+    amplification."""
+    spec = simulation_spec(config)
+    return not any(run_problems(config, spec, run, margin) for run in runs)
 
 
 def tune(
@@ -265,8 +282,9 @@ def tune(
     if noise is not None:
         config = with_sensor(config, noise=noise)
     best = None
+    feedforward = config.mode == "kinematic" and carried_share(config) <= 0
     with shared_scheduler(jobs, scheduler) as address:
-        for rules in RULE_LEVELS:
+        for rules in FEEDFORWARD_LEVELS if feedforward else RULE_LEVELS:
             found = _search(config, rate, rules, limit, margin, seeds, refine, jobs, address, log)
             if found[0] is not None and (best is None or found[2].rho_inf < best[2].rho_inf):
                 best = found
@@ -287,11 +305,23 @@ def _search(config, rate, rules, limit, margin, seeds, refine, jobs, scheduler, 
         if not trial.feasible:
             return trial, None, []
         tuned = _with(config, trial, rate, limit)
-        runs = simulate_seeds(tuned, simulation_spec(tuned), seeds, jobs, scheduler)
-        ok = _passes(tuned, runs, margin)
+        spec = simulation_spec(tuned)
+        runs = simulate_seeds(tuned, spec, seeds, jobs, scheduler)
+        nominal = _passes(tuned, runs, margin)  # the delay margin only for a passing design
+        delayed = delay_margin_runs(tuned, spec, seeds, jobs, scheduler) if nominal else []
+        ok = nominal and _passes(tuned, delayed, margin)
+        level = "" if rules.gain_scale == 1 else f"loop x {rules.gain_scale:.3g}, "
         log(
-            f"  {rules}: rho_inf = {rho:.4g} m: {'pass' if ok else 'fail'} (closest "
-            f"{min(r['margin'] for r in runs):.3f}, peak {max(r['peak'] for r in runs):.4g})"
+            f"  {level}rho_inf = {rho:.4g} m: {'pass' if ok else 'fail'} (closest "
+            f"{min(r['margin'] for r in runs):.3f}, peak {max(r['peak'] for r in runs):.4g}, "
+            f"string x {_growth(runs):.3g}"
+            + (
+                f"; delay margin: closest {min(r['margin'] for r in delayed):.3f}, string x "
+                f"{_growth(delayed):.3g}"
+                if delayed
+                else ""
+            )
+            + ")"
         )
         return trial, (tuned if ok else None), runs
 
@@ -329,6 +359,7 @@ def write_tuned(
     header = [
         f"# Tuned by `ppc tune` for {config.rate_hz:g} Hz from {config.source}.",
         f"# Design rules: kp = {rules.kp:.6g}, position loop {rules.position_gain:.4g} 1/s"
+        + ("" if rules.scale == 1 else f" ({rules.scale:.3g} x the fastest the rules allow)")
         + (
             ""
             if rules.kv is None
