@@ -166,16 +166,45 @@ def test_bad_logs_are_config_errors(tmp_path, content, message):
         identify.read_recording(tmp_path / "missing.tlog")
 
 
-def test_live_step_test_against_the_emulated_ardupilot():
-    """``ppc identify mavlink``: refuses to arm without --arm, then steps, stops and fits."""
+def test_a_coasting_stop_is_recovered():
+    """ArduPilot's stop controller (brake to ATC_STOP_SPEED, then coast): second-coast finds
+    stop_speed and coast_time, and beats second-stop on it by far."""
+    true = VehicleSpec(
+        response="second",
+        natural_frequency=1.4,
+        damping=0.5,
+        lead_time=0.8,
+        max_decel=1.0,
+        stop_at_zero=True,
+        stop_speed=0.1,
+        coast_time=2.0,
+        max_speed=1e6,
+    )
+    t = np.arange(0.0, 30.0, 0.05)
+    command = np.select([t < 1, t < 6, t < 14, t < 19], [0.0, 0.5, 0.0, 1.0], 0.0)
+    recording = identify.Recording(t, command, speed_response(true, t, command), "synthetic")
+    fits = identify.identify(
+        recording, structures=("second-stop", "second-coast"), generations=100, max_dead_time=0.0
+    )
+    coast = next(f for f in fits if f.structure == "second-coast")
+    stop = next(f for f in fits if f.structure == "second-stop")
+    assert fits[0] is coast and coast.rms < 0.1 * stop.rms
+    p = coast.parameters()
+    assert p["stop_speed"] == pytest.approx(0.1, abs=0.02)
+    assert p["coast_time"] == pytest.approx(2.0, rel=0.2)
+
+
+def test_live_step_test_survives_the_start_up_reverts(tmp_path):
+    """``ppc identify mavlink`` at power-up on the emulated ArduPilot, which boots as SITL does
+    (GUIDED accepted while INITIALISING and undone, then the RC mode switch): it refuses to arm
+    without --arm, then steps, stops, and its --tlog gives the same recording."""
     from bridges.mavlink.autopilot import RoverParams
     from bridges.mavlink.plant import MavlinkRoverPlant
     from ppc_embedded.config import load_config
 
     config = load_config(ROOT / "config" / "ardupilot_rover_20hz.yaml").replace(vehicles=1)
-    ready = RoverParams(wp_speed=2.0, init_time=0.0, position_time=0.0)
-    plant = MavlinkRoverPlant(config, clock="realtime", params=ready)
-    plant.start()
+    plant = MavlinkRoverPlant(config, clock="realtime", params=RoverParams(wp_speed=2.0))
+    plant.start()  # boots now: the step tests below connect during its start-up
     try:
         url = plant.urls[0]
         options = dict(steps=(0.6,), hold=3.0, max_speed=1.0, max_distance=20.0, log=len)
@@ -183,10 +212,14 @@ def test_live_step_test_against_the_emulated_ardupilot():
             identify.step_test(url, arm=False, **options)
         with pytest.raises(identify.StepTestFault, match="max-distance"):
             identify.step_test(url, arm=True, **{**options, "max_distance": 0.3})
-        recording = identify.step_test(url, arm=True, **options)
+        tlog = tmp_path / "steps.tlog"
+        recording = identify.step_test(url, arm=True, tlog=tlog, **options)
     finally:
         plant.stop()
     assert set(recording.command) == {0.0, 0.6}
     assert 0.5 < recording.speed.max() < 1.0 and abs(recording.speed[-1]) < 0.1
+    from_tlog = identify.read_tlog(tlog)
+    assert set(np.round(from_tlog.command, 6)) == {0.0, 0.6}  # float32 in the frames
+    assert np.max(from_tlog.speed) == pytest.approx(recording.speed.max(), abs=1e-5)
     (fit,) = identify.identify(recording, structures=("second-stop",), generations=15)
     assert fit.rms < 0.08  # wall-clock stamps of a real-time plant on a loaded machine

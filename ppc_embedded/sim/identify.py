@@ -8,7 +8,11 @@ The log holds the speed set-points sent and the speeds measured:
   older ``t, state, front, rear, speed, command, ...`` layout;
 * a MAVLink telemetry log (``.tlog``, read with pymavlink): ``SET_POSITION_TARGET_LOCAL_NED``
   ``vx`` is the command (body frames; a local-frame set-point is projected on the heading), the
-  speed is ``LOCAL_POSITION_NED`` ``(vx, vy)`` projected on ``ATTITUDE`` yaw.
+  speed is ``LOCAL_POSITION_NED`` ``(vx, vy)`` projected on ``ATTITUDE`` yaw;
+* ArduPilot Rover's own DataFlash log (``.bin``, pymavlink's DFReader): ``GUIP.vX`` (the
+  GUIDED speed target, logged when the set-point arrives) is the command, ``PIDS.Act`` (the
+  forward speed the speed controller measures, 50 Hz; else ``THR.Speed``, 10 Hz) the speed,
+  both on the autopilot's clock.
 
 The fit (:func:`identify`): the log is resampled on a uniform grid (``--step``, default the
 median sample period; the command held, the speed interpolated); every candidate model is
@@ -17,13 +21,15 @@ speed_response` and scored by the RMS of its speed error. The dead time is searc
 grid's multiples up to ``--max-dead-time``, the continuous parameters by differential evolution
 (scipy, a whole population simulated at once) and polished by least squares. Three structures
 compete: first order (``motor_lag``), second order (``natural_frequency``, ``damping``,
-``lead_time``) and second order stopping at a zero set-point, each with ``max_accel`` and
-``max_decel``; the smallest residual wins (a simpler structure within 10% of it wins
-instead). Output: the ``simulation.vehicle`` YAML with every structure's residual as comments
-(``--out``, else stdout) and a PNG of measured vs model.
+``lead_time``), second order stopping at a zero set-point and the same ending its stops in a
+coast below ``stop_speed`` (``coast_time``: ArduPilot's ATC_STOP_SPEED), each with
+``max_accel`` and ``max_decel``; the smallest residual wins (a simpler structure within 10% of
+it wins instead). Output: the ``simulation.vehicle`` YAML with every structure's residual as
+comments (``--out``, else stdout) and a PNG of measured vs model.
 
 ``ppc identify mavlink --url URL [--arm]`` records the log itself (:func:`step_test`, pymavlink):
-GUIDED, armed only with ``--arm``, speed steps (``--steps``, each ``--hold`` s, bounded by
+GUIDED, armed only with ``--arm`` (the node's start-up rules: :mod:`bridges.mavlink.engage`),
+speed steps (``--steps``, each ``--hold`` s, bounded by
 ``--step-max-speed``) as body-frame velocity set-points at 20 Hz; it stops with zero set-points
 (and disarms what it armed) at the end, on a lost heartbeat, a mode or arming change, more than
 ``--max-distance`` travelled, an overspeed, or Ctrl-C.
@@ -53,6 +59,7 @@ __all__ = [
     "add_arguments",
     "identify",
     "read_csv",
+    "read_dataflash",
     "read_recording",
     "read_tlog",
     "run",
@@ -61,12 +68,19 @@ __all__ = [
 ]
 
 FREE_SPEED = 1e6  # m/s: |v| limit during the fit (not identifiable from the log)
-STRUCTURES = ("first", "second", "second-stop")  # simplest first
+STRUCTURES = ("first", "second", "second-stop", "second-coast")  # simplest first
 SIMPLER = 1.1  # a simpler structure wins unless a richer one cuts the RMS by more than 10%
 # bounds of the continuous parameters per structure
 BOUNDS = {
     "first": {"motor_lag": (0.01, 5.0)},
     "second": {"natural_frequency": (0.2, 30.0), "damping": (0.05, 3.0), "lead_time": (0.0, 5.0)},
+    "second-coast": {
+        "natural_frequency": (0.2, 30.0),
+        "damping": (0.05, 3.0),
+        "lead_time": (0.0, 5.0),
+        "stop_speed": (0.0, 0.5),
+        "coast_time": (0.1, 20.0),
+    },
 }
 # the limits are fitted as their inverses [s^2/m], so that 0 (unlimited) is reachable
 LIMITS = {"max_accel": (0.0, 20.0), "max_decel": (0.0, 20.0)}
@@ -109,6 +123,9 @@ class Fit:
             found[key] = None if math.isinf(value) else value
         if v.stop_at_zero:
             found["stop_at_zero"] = True
+        if v.stop_speed > 0:
+            found["stop_speed"] = float(v.stop_speed)
+            found["coast_time"] = float(v.coast_time)
         return found
 
 
@@ -212,6 +229,43 @@ def read_tlog(path: str | Path) -> Recording:
     return _finite_rows(t, commands, speeds, source)
 
 
+def read_dataflash(path: str | Path) -> Recording:
+    """ArduPilot's DataFlash log of a GUIDED run: ``GUIP.vX`` as the command (held from its
+    arrival), ``PIDS.Act`` (else ``THR.Speed``) as the speed, on the autopilot's clock."""
+    try:
+        from pymavlink import DFReader
+    except ImportError as exc:
+        raise ConfigError(
+            f"reading a .bin needs pymavlink ({exc}): pip install pymavlink"
+        ) from None
+    source = str(path)
+    if not Path(path).is_file():
+        raise ConfigError(f"{source}: no such file")
+    try:
+        log = DFReader.DFReader_binary(source)
+    except Exception as exc:  # DFReader raises what its parser meets: report, do not trace
+        raise ConfigError(f"{source}: not a DataFlash log ({exc})") from None
+    targets, speeds = [], {"PIDS": [], "THR": []}
+    while (msg := log.recv_match(type=["GUIP", "PIDS", "THR"])) is not None:
+        kind, stamp = msg.get_type(), msg.TimeUS / 1e6
+        if kind == "GUIP":
+            targets.append((stamp, msg.vX))
+        else:
+            speeds[kind].append((stamp, msg.Act if kind == "PIDS" else msg.Speed))
+    samples = speeds["PIDS"] or speeds["THR"]
+    if not targets or not samples:
+        raise ConfigError(
+            f"{source}: no GUIDED speed targets (GUIP) or no speeds (PIDS, THR) in the log"
+        )
+    arrivals = np.array([stamp for stamp, _ in targets])
+    t = np.array([stamp for stamp, _ in samples])
+    keep = t >= arrivals[0]
+    held = np.searchsorted(arrivals, t[keep], side="right") - 1
+    command = np.array([value for _, value in targets])[held]
+    speed = np.array([value for _, value in samples])[keep]
+    return _finite_rows(t[keep], command, speed, source)
+
+
 GUIDED = 15  # ArduPilot Rover custom mode
 FORWARD_VELOCITY = 3527  # type_mask: vx, vy, vz used (yaw and yaw rate ignored), as the node
 
@@ -229,20 +283,36 @@ def step_test(
     max_speed: float,
     max_distance: float,
     rate: float = 20.0,
-    deadline: float = 30.0,
+    deadline: float = 120.0,
+    target_system: int | None = None,
+    tlog: str | Path | None = None,
     log=print,
 ) -> Recording:
     """Speed steps over MAVLink (pymavlink): GUIDED (and armed only with ``arm``), each of
     ``steps`` [m/s] held ``hold`` s between zero set-points, body-frame velocity set-points at
-    ``rate``. Stops (zero set-points, then disarm if it armed) at the end, on any fault (lost
-    heartbeat, mode or arming change, ``max_distance`` travelled, speed above ``max_speed`` +
-    0.5 m/s) and on Ctrl-C; a fault raises :class:`StepTestFault` after the stop."""
+    ``rate``. Getting there follows the node's rules (:func:`bridges.mavlink.engage.engage`):
+    nothing is asked before the autopilot's start-up has ended, and a mode or arming counts once
+    it has held, so the reverts of ArduPilot's start-up are asked again, within ``deadline`` s.
+    ``target_system``: the autopilot to test where others' heartbeats are routed to the link
+    too. ``tlog``: every frame both ways, as a telemetry log. Stops (zero set-points, then disarm
+    if it armed) at the end, on any fault (lost heartbeat, mode or arming change,
+    ``max_distance`` travelled, speed above ``max_speed`` + 0.5 m/s) and on Ctrl-C; a fault
+    raises :class:`StepTestFault` after the stop."""
     from pymavlink import mavutil
+
+    from bridges.mavlink.engage import EngageError, engage
 
     if not all(0 <= step <= max_speed for step in steps):
         raise ConfigError(f"--steps must lie in [0, --max-speed {max_speed:g}], got {steps}")
     conn = mavutil.mavlink_connection(url, source_system=255, source_component=190)
     mav = conn.mav
+    log_file = open(tlog, "wb") if tlog is not None else None  # noqa: SIM115 (closed below)
+
+    def record(msg) -> None:  # a tlog entry: Unix time [us], big-endian, then the frame
+        if log_file is not None and msg.get_type() != "BAD_DATA":
+            log_file.write(int(time.time() * 1e6).to_bytes(8, "big") + msg.get_msgbuf())
+
+    mav.set_send_callback(record)
     state = {"armed": False, "mode": -1, "heartbeat": -math.inf, "yaw": math.nan, "beat": -9.0}
     rows: list[tuple[float, float, float]] = []
     origin: list[float] = []
@@ -258,26 +328,33 @@ def step_test(
             )
             state["beat"] = now()
 
+    def track(msg, command: float | None = None) -> None:
+        record(msg)
+        kind = msg.get_type()
+        if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
+            state.setdefault("system", msg.get_srcSystem())  # the first, as engage() takes
+        if msg.get_srcSystem() != state.get("system"):
+            return  # another vehicle's, routed to this link
+        if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
+            state["armed"] = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            state["mode"], state["heartbeat"] = msg.custom_mode, now()
+        elif kind == "ATTITUDE":
+            state["yaw"] = msg.yaw
+        elif kind == "LOCAL_POSITION_NED" and command is not None:
+            if not origin:
+                origin[:] = [msg.x, msg.y]
+            yaw = state["yaw"]
+            speed = msg.vx * math.cos(yaw) + msg.vy * math.sin(yaw)
+            rows.append((now(), command, speed))
+            if math.hypot(msg.x - origin[0], msg.y - origin[1]) > max_distance:
+                raise StepTestFault(f"travelled more than --max-distance {max_distance:g} m")
+            if abs(speed) > max_speed + 0.5:
+                raise StepTestFault(f"speed {speed:.2f} m/s above --max-speed + 0.5")
+
     def pump(command: float | None = None) -> None:
         beat()
         while (msg := conn.recv_match(blocking=False)) is not None:
-            kind = msg.get_type()
-            if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
-                state["armed"] = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-                state["mode"], state["heartbeat"] = msg.custom_mode, now()
-                state["system"] = msg.get_srcSystem()
-            elif kind == "ATTITUDE":
-                state["yaw"] = msg.yaw
-            elif kind == "LOCAL_POSITION_NED" and command is not None:
-                if not origin:
-                    origin[:] = [msg.x, msg.y]
-                yaw = state["yaw"]
-                speed = msg.vx * math.cos(yaw) + msg.vy * math.sin(yaw)
-                rows.append((now(), command, speed))
-                if math.hypot(msg.x - origin[0], msg.y - origin[1]) > max_distance:
-                    raise StepTestFault(f"travelled more than --max-distance {max_distance:g} m")
-                if abs(speed) > max_speed + 0.5:
-                    raise StepTestFault(f"speed {speed:.2f} m/s above --max-speed + 0.5")
+            track(msg, command)
 
     def command_long(command: int, *params: float) -> None:
         values = list(params) + [0.0] * (7 - len(params))
@@ -303,53 +380,37 @@ def step_test(
             0,
         )
 
-    def until(condition, what: str, request) -> None:
-        """Repeat ``request`` every 1.5 s until ``condition()`` (heartbeats tell), or fail."""
-        end, next_try = now() + deadline, now()
-        while not condition():
-            if now() > end:
-                raise StepTestFault(f"{what}: not accepted within {deadline:g} s")
-            if now() >= next_try:
-                request()
-                next_try = now() + 1.5
-            pump()
-            time.sleep(0.02)
-
     armed_here = False
     try:
-        while state["heartbeat"] < 0:
-            if now() > 5.0:
-                raise StepTestFault(f"no heartbeat from {url} within 5 s")
-            pump()
-            time.sleep(0.02)
-        conn.target_system, conn.target_component = state["system"], 1
+        if target_system is not None:
+            state["system"] = target_system
+        try:
+            system = engage(
+                conn,
+                mode=GUIDED,
+                arm=arm,
+                deadline=deadline,
+                target_system=target_system,
+                on_message=track,
+                log=log,
+            )
+        except EngageError as exc:
+            raise StepTestFault(f"not armed in GUIDED: {exc}") from None
+        state["system"] = system
+        conn.target_system, conn.target_component = system, 1
+        armed_here = arm
+        if not state["armed"]:
+            raise StepTestFault("the vehicle is disarmed: pass --arm to arm it")
         for message in (mavutil.mavlink.MAVLINK_MSG_ID_ATTITUDE, 32):  # 32: LOCAL_POSITION_NED
             command_long(mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, message, 1e6 / rate)
-        until(
-            lambda: state["mode"] == GUIDED,
-            "GUIDED",
-            lambda: command_long(
-                mavutil.mavlink.MAV_CMD_DO_SET_MODE,
-                mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                GUIDED,
-            ),
-        )
-        if not state["armed"]:
-            if not arm:
-                raise StepTestFault("the vehicle is disarmed: pass --arm to arm it")
-            until(
-                lambda: state["armed"],
-                "arming",
-                lambda: command_long(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1),
-            )
-            armed_here = True
         log(f"armed in GUIDED; steps {steps} m/s, {hold:g} s each")
         profile = [0.0] + [x for step in steps for x in (step, 0.0)]
         period = 1.0 / rate
+        first = now()
         for k in range(round(len(profile) * hold * rate)):
             command = profile[int(k * period / hold)]
             setpoint(command)
-            while now() < (k + 1) * period:
+            while now() < first + (k + 1) * period:
                 pump(command)
                 if now() - state["heartbeat"] > 2.0:
                     raise StepTestFault("heartbeat lost for 2 s")
@@ -359,19 +420,25 @@ def step_test(
     except KeyboardInterrupt:
         raise StepTestFault("interrupted (Ctrl-C)") from None
     finally:
-        for _ in range(round(rate)):  # a second of zero set-points, then disarm what we armed
-            setpoint(0.0)
-            time.sleep(1.0 / rate)
-        if armed_here:
-            command_long(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+        if conn.target_system:
+            for _ in range(round(rate)):  # a second of zero set-points, then disarm what we armed
+                setpoint(0.0)
+                time.sleep(1.0 / rate)
+            if armed_here:
+                command_long(mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
         conn.close()
+        if log_file is not None:
+            log_file.close()
     t, command, speed = zip(*rows, strict=True) if rows else ((), (), ())
     return _finite_rows(t, command, speed, url)
 
 
 def read_recording(path: str | Path, columns=("t", "cmd_vx", "vx_body"), vehicle=None):
-    if str(path).endswith(".tlog"):
+    suffix = Path(path).suffix.lower()
+    if suffix == ".tlog":
         return read_tlog(path)
+    if suffix == ".bin":
+        return read_dataflash(path)
     return read_csv(path, tuple(columns), vehicle=vehicle)
 
 
@@ -386,7 +453,7 @@ def _vehicle(structure: str, dead_time: float, values: dict) -> VehicleSpec:
         dead_time=dead_time,
         max_speed=FREE_SPEED,
         response="first" if structure == "first" else "second",
-        stop_at_zero=structure == "second-stop",
+        stop_at_zero=structure in ("second-stop", "second-coast"),
         **values,
     )
 
@@ -398,7 +465,7 @@ def _fit_structure(
     parameters at once: differential evolution over the population, then least squares."""
     from scipy.optimize import differential_evolution, least_squares
 
-    names = {**BOUNDS["first" if structure == "first" else "second"], **LIMITS}
+    names = {**BOUNDS[structure if structure in BOUNDS else "second"], **LIMITS}
     keys = list(names)
     n = len(rec.t)
     shifted = np.stack(
@@ -551,7 +618,9 @@ def plot_fit(fit: Fit, recording: Recording, path: Path) -> Path:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "log", help="CSV (t, command, speed; or a node --csv), MAVLink .tlog, or 'mavlink'"
+        "log",
+        help="CSV (t, command, speed; or a node --csv), MAVLink .tlog, ArduPilot DataFlash .bin, "
+        "or 'mavlink'",
     )
     live = parser.add_argument_group("live step test (LOG = mavlink)")
     live.add_argument("--url", help="pymavlink connection, e.g. udpout:127.0.0.1:14550")
@@ -561,6 +630,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     live.add_argument("--step-max-speed", type=float, default=1.0, help="bound [m/s]")
     live.add_argument("--max-distance", type=float, default=20.0, help="bound [m]")
     live.add_argument("--record", type=Path, help="write the step test's t,cmd_vx,vx_body CSV")
+    live.add_argument("--tlog", type=Path, help="write every frame both ways as a .tlog")
+    live.add_argument(
+        "--target-system", type=int, help="the autopilot's system id (default: the first seen)"
+    )
+    live.add_argument(
+        "--deadline", type=float, default=120.0, help="s to get GUIDED (and arming) to hold"
+    )
     parser.add_argument(
         "--columns", default="t,cmd_vx,vx_body", help="CSV columns: time,command,speed"
     )
@@ -591,6 +667,9 @@ def run(args: argparse.Namespace) -> int:
                 arm=args.arm,
                 max_speed=args.step_max_speed,
                 max_distance=args.max_distance,
+                deadline=args.deadline,
+                target_system=args.target_system,
+                tlog=args.tlog,
             )
         except StepTestFault as exc:
             print(f"step test stopped: {exc}")
