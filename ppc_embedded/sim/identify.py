@@ -58,6 +58,7 @@ __all__ = [
     "StepTestFault",
     "add_arguments",
     "identify",
+    "log_source",
     "read_csv",
     "read_dataflash",
     "read_recording",
@@ -189,17 +190,25 @@ def _node_columns(header, rows, vehicle, source, wanted) -> tuple[str, str, str]
     )
 
 
-def read_tlog(path: str | Path) -> Recording:
-    """A MAVLink telemetry log: set-point vx as the command, the heading speed as the speed."""
+def log_source(path: str | Path, kind: str) -> str:
+    """``path`` of a log pymavlink is to read (``kind``: ".tlog", ".bin"), or one clear error
+    when pymavlink or the file is missing."""
     try:
-        from pymavlink import mavutil
+        import pymavlink  # noqa: F401
     except ImportError as exc:
         raise ConfigError(
-            f"reading a .tlog needs pymavlink ({exc}): pip install pymavlink"
+            f"reading a {kind} needs pymavlink ({exc}): pip install pymavlink"
         ) from None
-    source = str(path)
     if not Path(path).is_file():
-        raise ConfigError(f"{source}: no such file")
+        raise ConfigError(f"{path}: no such file")
+    return str(path)
+
+
+def read_tlog(path: str | Path) -> Recording:
+    """A MAVLink telemetry log: set-point vx as the command, the heading speed as the speed."""
+    source = log_source(path, ".tlog")
+    from pymavlink import mavutil
+
     body_frames = {
         mavutil.mavlink.MAV_FRAME_BODY_NED,
         mavutil.mavlink.MAV_FRAME_BODY_OFFSET_NED,
@@ -232,15 +241,9 @@ def read_tlog(path: str | Path) -> Recording:
 def read_dataflash(path: str | Path) -> Recording:
     """ArduPilot's DataFlash log of a GUIDED run: ``GUIP.vX`` as the command (held from its
     arrival), ``PIDS.Act`` (else ``THR.Speed``) as the speed, on the autopilot's clock."""
-    try:
-        from pymavlink import DFReader
-    except ImportError as exc:
-        raise ConfigError(
-            f"reading a .bin needs pymavlink ({exc}): pip install pymavlink"
-        ) from None
-    source = str(path)
-    if not Path(path).is_file():
-        raise ConfigError(f"{source}: no such file")
+    source = log_source(path, ".bin")
+    from pymavlink import DFReader
+
     try:
         log = DFReader.DFReader_binary(source)
     except Exception as exc:  # DFReader raises what its parser meets: report, do not trace

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ppc_embedded.config import ConfigError
+from ppc_embedded.sim.identify import log_source
 
 __all__ = ["M_PER_DEG", "messages", "node_texts", "replay", "setpoints", "simulated_truth"]
 
@@ -23,15 +24,10 @@ NODE_COMPONENT = 191  # MAV_COMP_ID_ONBOARD_COMPUTER: what a node sends from
 
 def messages(path: str | Path, kind: str, component: int | None = None) -> list:
     """Every ``kind`` message of the log (from ``component`` only, if given)."""
-    try:
-        from pymavlink import mavutil
-    except ImportError as exc:
-        raise ConfigError(
-            f"reading a .tlog needs pymavlink ({exc}): pip install pymavlink"
-        ) from None
-    if not Path(path).is_file():
-        raise ConfigError(f"{path}: no such file")
-    log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    source = log_source(path, ".tlog")
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(source, dialect="ardupilotmega")
     found = []
     try:
         while (msg := log.recv_match(type=kind)) is not None:
