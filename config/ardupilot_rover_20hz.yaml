@@ -14,16 +14,18 @@
 #   (benchmarks/sitl_leader_profile.py): it overshoots to 1.29 m/s, as on SITL.
 # cooperative: the leader's speed over V2V, and its acceleration (0.5 s).
 # ppc tune now also requires the delay margin (+1 input period of dead time) and no string
-#   amplification (ppc check); the 60-degree loop of the former config failed both, and so did
-#   1/sqrt 2 of it at every funnel up to 2.9 m; the passing loop with the narrowest funnel is
-#   0.354 x (0.26 1/s at e = 0): rho_inf 0.84 m, the steady funnel 2.3 -0.42/+0.84 m.
-# Made by: ppc tune config/ardupilot_rover_20hz.yaml --rate 20 --v-max 2 --noise 0.01 --margin 0.2
+#   amplification (ppc check): the 60-degree loop of the former config amplified at every funnel
+#   up to 2.9 m; with the margin 0.4 the narrowest passing funnel is 0.354 x (0.26 1/s at e = 0)
+#   with rho_inf 1.02 m: the steady funnel 2.3 -0.51/+1.02 m. Margin 0.4, not 0.2: on SITL the
+#   first dip of follower 1 went 3-4 cm deeper than this model says; the 0.2-margin design
+#   (rho_inf 0.84 m) held 4 followers in one SITL run and lost followers 3 and 4 in another.
+# Made by: ppc tune config/ardupilot_rover_20hz.yaml --rate 20 --v-max 2 --noise 0.01 --margin 0.4
 # Tuned by `ppc tune` for 20 Hz from config/ardupilot_rover_20hz.yaml.
-# Design rules: kp = 0.0202273, position loop 0.2595 1/s (0.354 x the fastest the rules allow)
-# Evidence (simulated at 20 Hz, required margin 0.2):
-#   seed 1: funnels held, closest 28.2% of the width from an edge, peak |output| 1.52 m/s (at the limit on 0.00% of ticks), gaps 1.999..2.648 m
-#   seed 2: funnels held, closest 28.2% of the width from an edge, peak |output| 1.523 m/s (at the limit on 0.00% of ticks), gaps 1.999..2.648 m
-#   seed 3: funnels held, closest 28.4% of the width from an edge, peak |output| 1.526 m/s (at the limit on 0.00% of ticks), gaps 1.999..2.648 m
+# Design rules: kp = 0.0297495, position loop 0.2595 1/s (0.354 x the fastest the rules allow)
+# Evidence (simulated at 20 Hz, required margin 0.4):
+#   seed 1: funnels held, closest 40.0% of the width from an edge, peak |output| 1.518 m/s (at the limit on 0.00% of ticks), gaps 1.995..2.648 m
+#   seed 2: funnels held, closest 40.0% of the width from an edge, peak |output| 1.52 m/s (at the limit on 0.00% of ticks), gaps 1.995..2.648 m
+#   seed 3: funnels held, closest 40.2% of the width from an edge, peak |output| 1.523 m/s (at the limit on 0.00% of ticks), gaps 1.995..2.648 m
 platoon:
   vehicles: 4
   architecture: pf
@@ -33,12 +35,12 @@ platoon:
   collision_gap: 0.5
   connectivity_gap: 6.0
 funnel:
-  rho_inf: 0.8376448446538323
+  rho_inf: 1.0158535452173953
   decay: 0.5
   m_lower: 1.5
   m_upper: 3.0
 gains:
-  kp: 0.020227252812914247
+  kp: 0.02974947211456325
   kv: 1.0
 limits:
   output: 2.0

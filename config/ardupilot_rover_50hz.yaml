@@ -1,13 +1,13 @@
 # The 20 Hz rover config (ardupilot_rover_20hz.yaml: every comment there applies) for a 50 Hz
 # node; the autopilot's inputs stay at 20 Hz (simulation.sensor.rate_hz 20). Not run on SITL:
 # the 0.12 s dead time was fitted with a 20 Hz node.
-# Made by: ppc tune config/ardupilot_rover_50hz.yaml --rate 50 --v-max 2 --noise 0.01 --margin 0.2
+# Made by: ppc tune config/ardupilot_rover_50hz.yaml --rate 50 --v-max 2 --noise 0.01 --margin 0.4
 # Tuned by `ppc tune` for 50 Hz from config/ardupilot_rover_50hz.yaml.
-# Design rules: kp = 0.0200915, position loop 0.2577 1/s (0.354 x the fastest the rules allow)
-# Evidence (simulated at 50 Hz, required margin 0.2):
-#   seed 1: funnels held, closest 22.6% of the width from an edge, peak |output| 1.485 m/s (at the limit on 0.00% of ticks), gaps 1.975..2.588 m
-#   seed 2: funnels held, closest 22.2% of the width from an edge, peak |output| 1.487 m/s (at the limit on 0.00% of ticks), gaps 1.973..2.592 m
-#   seed 3: funnels held, closest 22.1% of the width from an edge, peak |output| 1.487 m/s (at the limit on 0.00% of ticks), gaps 1.973..2.59 m
+# Design rules: kp = 0.0639307, position loop 0.3645 1/s (0.5 x the fastest the rules allow)
+# Evidence (simulated at 50 Hz, required margin 0.4):
+#   seed 1: funnels held, closest 45.9% of the width from an edge, peak |output| 1.509 m/s (at the limit on 0.00% of ticks), gaps 1.96..2.576 m
+#   seed 2: funnels held, closest 45.9% of the width from an edge, peak |output| 1.512 m/s (at the limit on 0.00% of ticks), gaps 1.959..2.58 m
+#   seed 3: funnels held, closest 45.7% of the width from an edge, peak |output| 1.512 m/s (at the limit on 0.00% of ticks), gaps 1.958..2.578 m
 platoon:
   vehicles: 4
   architecture: pf
@@ -17,12 +17,12 @@ platoon:
   collision_gap: 0.5
   connectivity_gap: 6.0
 funnel:
-  rho_inf: 0.8376448446538323
+  rho_inf: 1.2564672669807484
   decay: 0.5
   m_lower: 1.5
   m_upper: 3.0
 gains:
-  kp: 0.020091485723959978
+  kp: 0.06393071609786165
   kv: 1.0
 limits:
   output: 2.0

@@ -223,3 +223,35 @@ def test_live_step_test_survives_the_start_up_reverts(tmp_path):
     assert np.max(from_tlog.speed) == pytest.approx(recording.speed.max(), abs=1e-5)
     (fit,) = identify.identify(recording, structures=("second-stop",), generations=15)
     assert fit.rms < 0.08  # wall-clock stamps of a real-time plant on a loaded machine
+
+
+SITL_STEPS = ROOT / "tests" / "data" / "sitl"
+
+
+def test_the_dataflash_log_agrees_with_the_tlog_of_a_sitl_step_test():
+    """``ppc identify mavlink`` at power-up on ArduPilot Rover SITL (benchmarks/sitl_identify.py
+    --keep): its --tlog and the autopilot's own DataFlash log of the same run, trimmed, give the
+    same model (and the trace's: wn 1.425, zeta 0.517, lead 0.787, limits ~1 m/s^2)."""
+    tlog = identify.read_recording(SITL_STEPS / "sitl-steps.tlog")
+    dataflash = identify.read_recording(SITL_STEPS / "sitl-steps.bin")
+    assert np.median(np.diff(dataflash.t)) == pytest.approx(0.02, abs=0.002)  # PIDA, 50 Hz
+    assert set(np.round(dataflash.command, 3)) == {0.0, 0.5, 1.0}
+    fits = [
+        identify.identify(r, structures=("second-stop",), generations=40, step=0.05)[0].parameters()
+        for r in (tlog, dataflash)
+    ]
+    a, b = fits
+    assert a["natural_frequency"] == pytest.approx(b["natural_frequency"], rel=0.05)
+    assert a["damping"] == pytest.approx(b["damping"], rel=0.1)
+    assert a["lead_time"] == pytest.approx(b["lead_time"], rel=0.15)
+    for key in ("max_accel", "max_decel"):
+        assert a[key] == pytest.approx(b[key], rel=0.1)
+    assert abs(a["dead_time"] - b["dead_time"]) <= 0.06
+    assert b["natural_frequency"] == pytest.approx(1.425, rel=0.05)
+
+
+def test_a_log_without_guided_targets_is_a_config_error(tmp_path):
+    path = tmp_path / "empty.bin"
+    path.write_bytes(b"\xa3\x95\x80" + bytes(86))  # one FMT record, nothing else
+    with pytest.raises(ConfigError, match=r"no GUIDED speed targets|not a DataFlash log"):
+        identify.read_recording(path)

@@ -10,7 +10,7 @@ The log holds the speed set-points sent and the speeds measured:
   ``vx`` is the command (body frames; a local-frame set-point is projected on the heading), the
   speed is ``LOCAL_POSITION_NED`` ``(vx, vy)`` projected on ``ATTITUDE`` yaw;
 * ArduPilot Rover's own DataFlash log (``.bin``, pymavlink's DFReader): ``GUIP.vX`` (the
-  GUIDED speed target, logged when the set-point arrives) is the command, ``PIDS.Act`` (the
+  GUIDED speed target, logged when the set-point arrives) is the command, ``PIDA.Act`` (the
   forward speed the speed controller measures, 50 Hz; else ``THR.Speed``, 10 Hz) the speed,
   both on the autopilot's clock.
 
@@ -240,7 +240,7 @@ def read_tlog(path: str | Path) -> Recording:
 
 def read_dataflash(path: str | Path) -> Recording:
     """ArduPilot's DataFlash log of a GUIDED run: ``GUIP.vX`` as the command (held from its
-    arrival), ``PIDS.Act`` (else ``THR.Speed``) as the speed, on the autopilot's clock."""
+    arrival), ``PIDA.Act`` (else ``THR.Speed``) as the speed, on the autopilot's clock."""
     source = log_source(path, ".bin")
     from pymavlink import DFReader
 
@@ -248,17 +248,17 @@ def read_dataflash(path: str | Path) -> Recording:
         log = DFReader.DFReader_binary(source)
     except Exception as exc:  # DFReader raises what its parser meets: report, do not trace
         raise ConfigError(f"{source}: not a DataFlash log ({exc})") from None
-    targets, speeds = [], {"PIDS": [], "THR": []}
-    while (msg := log.recv_match(type=["GUIP", "PIDS", "THR"])) is not None:
+    targets, speeds = [], {"PIDA": [], "THR": []}
+    while (msg := log.recv_match(type=["GUIP", "PIDA", "THR"])) is not None:
         kind, stamp = msg.get_type(), msg.TimeUS / 1e6
         if kind == "GUIP":
             targets.append((stamp, msg.vX))
         else:
-            speeds[kind].append((stamp, msg.Act if kind == "PIDS" else msg.Speed))
-    samples = speeds["PIDS"] or speeds["THR"]
+            speeds[kind].append((stamp, msg.Act if kind == "PIDA" else msg.Speed))
+    samples = speeds["PIDA"] or speeds["THR"]
     if not targets or not samples:
         raise ConfigError(
-            f"{source}: no GUIDED speed targets (GUIP) or no speeds (PIDS, THR) in the log"
+            f"{source}: no GUIDED speed targets (GUIP) or no speeds (PIDA, THR) in the log"
         )
     arrivals = np.array([stamp for stamp, _ in targets])
     t = np.array([stamp for stamp, _ in samples])
