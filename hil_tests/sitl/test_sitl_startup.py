@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
 from pymavlink import mavutil
 from sitl_harness import INITIALISING, NodeLog, leader_profile
 
@@ -86,18 +85,11 @@ def test_engage_survives_the_boot_revert(sitl_factory):
     assert modes[0] == INITIALISING, modes
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="ppc_embedded/sim/identify.py (helper D) does not call engage() yet: it takes one "
-    "GUIDED heartbeat during INITIALISING as done (see /work/coord/node-to-design.md)",
-)
 def test_identify_survives_the_boot_revert(sitl_factory):
     """Live ``ppc identify mavlink --arm`` started while the autopilot boots: a short step."""
     from ppc_embedded.sim.identify import step_test
 
-    platoon = sitl_factory(1, start=False)
-    platoon.radio.cut(1, 600.0)  # alone on its link: identify takes the first autopilot it hears
-    platoon.start()  # booting now; identify connects at once
+    platoon = sitl_factory(1)  # booting now; identify connects at once
     follower = platoon.vehicles[1]
     assert follower.wire is not None
     recording = step_test(
@@ -107,6 +99,7 @@ def test_identify_survives_the_boot_revert(sitl_factory):
         arm=True,
         max_speed=1.0,
         max_distance=10.0,
+        target_system=follower.sysid,  # the leader's heartbeats come in by radio too
         log=lambda text: None,
     )
     assert len(recording.t) > 60 and max(recording.speed) > 0.3
