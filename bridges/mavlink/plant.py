@@ -5,8 +5,10 @@ One emulated autopilot per follower (:class:`~bridges.mavlink.autopilot.RoverAut
 system id and UDP port on 127.0.0.1 (``udpin``: it answers whoever talks to it). The physics
 is :mod:`ppc_embedded.sim.models` through ``build_plant`` / ``Plant.advance``: the scripted
 leader, the followers' speed response of ``simulation.vehicle`` (first or second order, dead
-time, acceleration limits) and the ``RangeSensor`` of ``simulation.sensor``, one for the front
-and one for the rear of every rover; the autopilots only turn set-points into speed targets.
+time, acceleration limits, ArduPilot's stop controller; ``reverse: false`` is left to the
+nodes, whose ``--no-reverse`` it stands for) and the ``RangeSensor`` of ``simulation.sensor``,
+one for the front and one for the rear of every rover; the autopilots only turn set-points
+into speed targets.
 Each rover streams HEARTBEAT (1 Hz), ATTITUDE, LOCAL_POSITION_NED and DISTANCE_SENSOR (front:
 orientation 0, rear: ``rear_orientation``) at the rates the node asks for and the autopilot
 grants (the stock 1 Hz until then), keeping each stream's phase.
@@ -36,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import logging
 import math
 import time
@@ -131,6 +134,9 @@ class MavlinkRoverPlant(Background):
         if not 1 <= sysid_base <= 255 - n:
             raise ValueError(f"sysid_base must leave room for {n + 1} system ids in 1..255")
         spec = simulation_spec(config)
+        # the emulated rover backs up when told to: never reversing is the node's part
+        # (--no-reverse, what simulation.vehicle.reverse: false stands for in the simulator)
+        spec = dataclasses.replace(spec, vehicle=dataclasses.replace(spec.vehicle, reverse=True))
         sensor = spec.sensor
         if not math.isfinite(sensor.max_range):
             raise ConfigError(
@@ -272,8 +278,12 @@ class MavlinkRoverPlant(Background):
             forward = (front[i - 1], gaps[i - 1], rear[i - 1], rear_true[i - 1])
             if math.cos(heading) < 0:  # sensors are body-fixed: turned around, they swap
                 forward = forward[2:] + forward[:2]
-            due = self._due(rover, mavlink.MAVLINK_MSG_ID_HEARTBEAT, HEARTBEAT_PERIOD)
-            messages = [self._heartbeat(ap)] if due else []
+            messages = ap.poll(t)  # start-up events (STATUSTEXT), a heartbeat on a mode change
+            if self._due(rover, mavlink.MAVLINK_MSG_ID_HEARTBEAT, HEARTBEAT_PERIOD) or (
+                ap.mode_changed
+            ):
+                ap.mode_changed = False
+                messages.append(self._heartbeat(ap))
             if self._due(rover, mavlink.MAVLINK_MSG_ID_ATTITUDE):
                 messages.append(
                     mavlink.MAVLink_attitude_message(ms, 0.0, 0.0, heading, 0.0, 0.0, 0.0)
@@ -314,13 +324,12 @@ class MavlinkRoverPlant(Background):
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         if ap.guided:
             base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-        status = mavlink.MAV_STATE_ACTIVE if ap.armed else mavlink.MAV_STATE_STANDBY
         return mavlink.MAVLink_heartbeat_message(
             mavlink.MAV_TYPE_GROUND_ROVER,
             ap.autopilot_type,
             base,
             ap.custom_mode,
-            status,
+            ap.system_status,
             3,
         )
 
@@ -450,13 +459,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--init-time",
         type=float,
         default=defaults.init_time,
-        help="s after boot before arming is accepted (before: 'Arm: System not initialised')",
+        help="s of INITIALISING after boot: arming refused ('Arm: System not initialised'), a mode "
+        "asked for then is accepted and undone ('Flight mode change failed', then MANUAL)",
+    )
+    parser.add_argument(
+        "--mode-switch-delay",
+        type=float,
+        default=defaults.mode_switch_delay,
+        help="s after the initialisation: the RC mode switch sets MANUAL once (inf: no RC)",
     )
     parser.add_argument(
         "--position-time",
         type=float,
         default=defaults.position_time,
-        help="s after boot before the EKF has a position: GUIDED refused before",
+        help="s after boot before the EKF has a position: arming and armed GUIDED refused before "
+        "(SITL: at once with fast-start.parm, about 41 s with EKF3)",
     )
     parser.add_argument(
         "--min-interval",
@@ -523,6 +540,7 @@ def run(args: argparse.Namespace) -> int:
         params = RoverParams(
             wp_speed=args.wp_speed,
             init_time=args.init_time,
+            mode_switch_delay=args.mode_switch_delay,
             position_time=args.position_time,
             min_interval=args.min_interval,
         )
