@@ -13,9 +13,9 @@ from importlib.resources import files
 from pathlib import Path
 
 from ppc_embedded.config import ConfigError, load_config
-from ppc_embedded.verdict import record_path, verify_verdict
+from ppc_embedded.verdict import read_record, record_path, verify_verdict
 
-__all__ = ["add_arguments", "copy_config", "run", "shipped_configs", "shipped_path"]
+__all__ = ["add_arguments", "copy_config", "describe", "run", "shipped_configs", "shipped_path"]
 
 
 def shipped_path(name: str) -> Path:
@@ -72,7 +72,9 @@ def _companions(value: object) -> list[str]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """``ppc config list`` and ``ppc config copy NAME DEST``."""
     actions = parser.add_subparsers(dest="action", required=True)
-    actions.add_parser("list", help="the shipped configs, their rates and verdicts")
+    actions.add_parser(
+        "list", help="the shipped configs, their rates, verdicts and certifying campaigns"
+    )
     copy = actions.add_parser("copy", help="copy a shipped config and its verdict record")
     copy.add_argument("name", help="a name from `ppc config list` (.yaml optional)")
     copy.add_argument("destination", help="a directory or a .yaml file name")
@@ -84,8 +86,22 @@ def run(args: argparse.Namespace) -> int:
             print(path)
         return 0
     for name in shipped_configs():
-        config = load_config(shipped_path(name))
-        verdict = verify_verdict(config)
-        state = "OK  " if verdict.ok else "NO  "
-        print(f"{name:24s} {config.rate_hz:7g} Hz  {state}{verdict.message}")
+        print(describe(name))
     return 0
+
+
+def describe(name: str) -> str:
+    """``ppc config list``'s entry of a shipped config: one line (rate, OK or NO, the node's
+    reason), then for a campaign certificate one indented line per campaign (its runs, bound,
+    target and scenario space)."""
+    path = shipped_path(name)
+    config = load_config(path)
+    verdict = verify_verdict(config)
+    record = read_record(record_path(path)) or {}
+    kind = "research" if record.get("purpose") == "research" else record.get("kind", "-")
+    state = "OK  " if verdict.ok else "NO  "
+    lines = [f"{name:26s} {config.rate_hz:7g} Hz  {state}{kind:9s} {verdict.message}"]
+    for campaign in record.get("campaigns") or []:
+        if isinstance(campaign, dict):
+            lines.append(f"{'':28s}{campaign.get('summary', '?')}")
+    return "\n".join(lines)

@@ -22,38 +22,37 @@ in both clocks: frame loss, transport delay, a sensor that goes silent for a whi
 frames (bad checksum, wrong length, replayed counter, unknown identifier).
 
 V2V (configs with a ``cooperative:`` section): the plant is every vehicle's V2V radio and the air
-between them, with the channel of :mod:`ppc_embedded.sim.v2v` (``simulation.v2v``: ``delay``,
-``hop_delay``, ``loss``, ``lost_after``, ``restored_at``; or the ``--v2v-*`` options). Each tick
-it broadcasts the leader's state as vehicle 0 (speed, backward-difference acceleration, stamped
-with the tick) to follower 1 as ``V2VStateRx`` (after ``delay``); a node j's ``V2VState`` goes
-to follower j+1 as ``V2VStateRx`` after ``delay``. The leader state travels down the string by
-multi-hop relay, ``relay``:
+between them, with the channel of :mod:`ppc_embedded.sim.v2v` (``simulation.v2v``: beacon rate,
+latency and jitter, i.i.d. or bursty loss, clock offsets, radio range, hop delay, outage; or the
+``--v2v-*`` options), through its per-message :class:`~ppc_embedded.sim.v2v.Radio`, so a bus
+run and a simulation share one channel model. A node sends its ``V2VState`` (and ``V2VLeader``,
+``V2VDistance``) every tick; its radio keeps the newest of each and broadcasts them at the
+node's beacon times (10 Hz by default, each vehicle with its own phase). The plant emulates the
+leader's radio too (vehicle 0: its speed, backward-difference acceleration, the tick's stamp).
+At a beacon of vehicle j:
 
-* ``"radio"`` (default; the simulator's channel, :class:`ppc_embedded.sim.v2v.Channel`): the
-  radios forward it on reception, so follower i receives it as ``V2VLeaderRx`` with Hops i-1
-  after ``delay + (i - 1) * hop_delay``; the nodes' own ``V2VLeader`` frames are not needed;
-* ``"node"``: each node relays at its own tick (its ``V2VLeader``, Hops + 1), delivered to its
-  follower after ``hop_delay``: at least one control tick per hop, so follower i's copy is at
-  least ``delay + (i - 1) * max(hop_delay, 1 / rate_hz)`` old (1.5 s at the tail of 150
-  vehicles at 100 Hz).
+* its state (with its distance error, with ``cooperative.leader_distance``; the leader's is 0)
+  goes to follower j+1 as ``V2VStateRx`` (+ ``V2VDistanceRx``);
+* its leader state goes as ``V2VLeaderRx`` to follower j+1 (in the same message as the state)
+  and to every follower whose relay j is (:meth:`Radio.relays
+  <ppc_embedded.sim.v2v.Radio.relays>`: the leader for every follower within ``range``, else
+  the foremost vehicle in range): the leader's own with Hops 0, a node's ``V2VLeader`` with the
+  Hops it carries (its own hop count). A node may so get two leader states in a tick; its
+  :class:`~bridges.can.v2v.V2VLink` keeps the newer.
 
-With ``cooperative.leader_distance`` > 0 the vehicle's V2V state message also carries its
-distance error to the leader: node j's ``V2VDistance`` goes to follower j+1 as
-``V2VDistanceRx`` with the ``V2VStateRx`` that node j sent in the same tick (same delay, lost
-or delivered together, as in the simulator's channel), and the leader's message to follower 1
-carries ``V2VDistanceRx`` with DistanceError 0 and the leader's stamp.
-
-Delays are rounded up to whole ticks, at least one (a frame received in tick k is delivered in
-tick k + 1 at the earliest, before that tick's sync). Every delivery (one message: a state with
-its distance error, or a leader state) is lost with probability ``loss`` (independently; in
-``radio`` mode per end-to-end delivery, as in the simulator), and none is made during the
-outage ``lost_after <= t < restored_at``.
+Each message to each receiver is delivered after its latency (at the first tick at or after its
+arrival, the next tick at the earliest, before that tick's sync) or lost by its link's loss
+draw; the stamps are shifted by the clock offsets of sender and receiver (the receiver's node
+reads them against its own clock); nothing is delivered during the outage ``lost_after <= t <
+restored_at``. A node's frames reach the radio after the node's tick, so they go out at least
+one tick older than the simulator's (the stamps say so).
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import logging
 import math
 import time
@@ -66,6 +65,7 @@ import numpy as np
 
 from bridges.can.bus import add_bus_arguments, bus_kwargs, open_buses
 from bridges.can.codec import (
+    STAMP_MODULUS,
     Codec,
     Command,
     ControllerStatus,
@@ -87,16 +87,15 @@ from bridges.runtime import Shutdown, Ticker
 from ppc_embedded import PlatoonConfig, load_config
 from ppc_embedded.sim.models import RangeSensor, build_plant
 from ppc_embedded.sim.scenario import SimulationSpec, simulation_spec
-from ppc_embedded.sim.v2v import KEYS as V2V_KEYS
-from ppc_embedded.sim.v2v import Channel, V2VSpec, v2v_spec
+from ppc_embedded.sim.v2v import Radio, V2VSpec, add_v2v_arguments, v2v_from_args, v2v_spec
 
-__all__ = ["RELAYS", "CanPlant", "Dropout", "Faults", "add_arguments", "run", "v2v_from_args"]
+__all__ = ["CanPlant", "Dropout", "Faults", "add_arguments", "run", "v2v_from_args"]
 
 log = logging.getLogger(__name__)
 
 GARBAGE_KINDS = ("checksum", "length", "replay", "unknown")
 V2VRx = V2VStateRx | V2VLeaderRx | V2VDistanceRx
-RELAYS = ("radio", "node")
+V2VTx = V2VState | V2VLeader | V2VDistance
 
 
 @dataclass(frozen=True)
@@ -161,9 +160,9 @@ class CanPlant:
 
     ``buses``: one shared bus, or one per vehicle (index i-1 for follower i). The caller opens
     and closes them; :meth:`close` flushes the recordings. ``v2v``: the V2V channel (default
-    the config's ``simulation.v2v``); ``relay``: who relays the leader state (``RELAYS``, see the
-    module docstring); ``platoon_clock``: the clock of the V2V stamps (default
-    plant time; real-time runs against nodes on other clocks pass a synchronised wall clock).
+    the config's ``simulation.v2v``; see the module docstring); ``platoon_clock``: the clock of
+    the V2V stamps (default plant time; real-time runs against nodes on other clocks pass a
+    synchronised wall clock).
     """
 
     def __init__(
@@ -182,7 +181,6 @@ class CanPlant:
         command_timeout: float | None = None,
         wait_timeout: float = 0.5,
         v2v: V2VSpec | None = None,
-        relay: str = "radio",
         platoon_clock: Callable[[], float] | None = None,
     ) -> None:
         n = config.vehicles
@@ -231,23 +229,16 @@ class CanPlant:
         self.cooperative = config.cooperation is not None
         self.v2v = v2v_spec(config) if v2v is None else v2v
         self.platoon_clock = platoon_clock
-        if relay not in RELAYS:
-            raise ValueError(f"relay must be one of {RELAYS}, got {relay!r}")
-        self.relay = relay
-        self._v2v_rng = np.random.default_rng(self.faults.seed + 1)
-        channel = Channel(self.v2v, n, self.dt, self._v2v_rng)  # its latency rounding
-        self.v2v_delay_ticks = channel.delay_ticks
-        self.v2v_leader_ticks = channel.leader_ticks.tolist()  # radio relay, per follower
-        self.v2v_hop_ticks = max(1, math.ceil(self.v2v.hop_delay / self.dt - 1e-9))
+        self.radio = Radio(self.v2v, n, np.random.default_rng(self.faults.seed + 1))
         cooperation = config.cooperation
         self.distance = cooperation is not None and cooperation.leader_distance > 0.0
-        # due tick -> the messages to deliver then, each a list of frames lost or delivered whole
-        self._v2v_due: collections.defaultdict[int, list[list[V2VRx]]] = collections.defaultdict(
-            list
+        # node -> its newest V2V frame of each kind since its last beacon (its radio's buffer)
+        self._outbox: dict[int, dict[type, V2VTx]] = collections.defaultdict(dict)
+        # due tick -> (sender, receiver, frames) to deliver then, each message lost or delivered
+        # whole
+        self._v2v_due: collections.defaultdict[int, list[tuple[int, int, list[V2VRx]]]] = (
+            collections.defaultdict(list)
         )
-        # receiver -> (due tick, message) of the last V2VStateRx queued for it: the V2VDistance
-        # its sender sends in the same tick rides in that message
-        self._state_message: dict[int, tuple[int, list[V2VRx]]] = {}
         self._leader_speed = math.nan
 
     @property
@@ -261,7 +252,7 @@ class CanPlant:
         k, t = self.tick, self.t
         self._publish_sensors(k, t)
         if self.cooperative:
-            self._publish_v2v(k, t)
+            self._deliver_v2v(k, t)
         self._send_all(self.codec.encode(PlantSync(k, self.lockstep), t))
         if self.faults.garbage and self.rng.random() < self.faults.garbage:
             self._send_garbage(t)
@@ -269,6 +260,8 @@ class CanPlant:
             self._await_commands(k, t)
         else:
             self._drain(t)
+        if self.cooperative:  # with the frames the nodes sent in this tick
+            self._beacons(k, t)
         self._apply_delayed(k, t)
         stale = t - self.command_t > self.command_timeout
         self.applied = np.where(stale, self.config.guards.safe_command, self.command)
@@ -302,55 +295,75 @@ class CanPlant:
             if self.dynamic:
                 self._send_sensor(Speed(i, float(speeds[i - 1])), i, t)
 
-    def _publish_v2v(self, k: int, t: float) -> None:
-        """Broadcast the leader's state (vehicle 0), then deliver the V2V frames due now."""
-        speed = float(self.world.v[0])
-        accel = 0.0 if math.isnan(self._leader_speed) else (speed - self._leader_speed) / self.dt
-        self._leader_speed = speed
-        stamp = stamp_ms(t if self.platoon_clock is None else self.platoon_clock())
-        due = self._v2v_due
-        state: list[V2VRx] = [V2VStateRx(1, speed, accel, stamp)]
-        if self.distance:
-            state.append(V2VDistanceRx(1, 0.0, stamp))  # the leader is at its place
-        due[k + self.v2v_delay_ticks].append(state)
-        if self.relay == "node":
-            due[k + self.v2v_delay_ticks].append([V2VLeaderRx(1, speed, accel, stamp, 0)])
-        else:
-            for i, ticks in enumerate(self.v2v_leader_ticks, start=1):
-                due[k + ticks].append([V2VLeaderRx(i, speed, accel, stamp, i - 1)])
-        spec = self.v2v
-        outage = spec.lost_after <= t < spec.restored_at
-        for message in due.pop(k, ()):
-            if outage or (spec.loss and self._v2v_rng.random() < spec.loss):
+    def _deliver_v2v(self, k: int, t: float) -> None:
+        """The V2V messages due now, each to its receiver's bus (none during an outage)."""
+        radio = self.radio
+        outage = radio.outage(t)
+        for sender, receiver, message in self._v2v_due.pop(k, ()):
+            if outage:
                 self.counters.v2v_lost += len(message)
                 continue
             self.counters.v2v_delivered += len(message)
+            shift = round(1000.0 * radio.stamp_shift(sender, receiver))  # into its clock [ms]
             for frame in message:
-                self._send(self._bus_of[frame.node - 1], self.codec.encode(frame, t), t)
+                if shift:
+                    frame = dataclasses.replace(frame, stamp=(frame.stamp + shift) % STAMP_MODULUS)
+                self._send(self._bus_of[receiver - 1], self.codec.encode(frame, t), t)
 
-    def _forward_v2v(self, frame: V2VState | V2VLeader | V2VDistance) -> None:
-        """Node j's V2V frame, received now: to follower j+1's radio after its channel delay."""
-        receiver = frame.node + 1
-        if receiver > self.config.vehicles:
+    def _beacons(self, k: int, t: float) -> None:
+        """The beacons due in tick k: the leader's (this tick's state) and the nodes' (their
+        newest frames, sent in this tick)."""
+        speed = float(self.world.v[0])
+        accel = 0.0 if math.isnan(self._leader_speed) else (speed - self._leader_speed) / self.dt
+        self._leader_speed = speed
+        due = self.radio.due(t, self.dt)
+        if not due.any():
             return
-        due = self.tick + self.v2v_delay_ticks
-        if type(frame) is V2VState:
-            message: list[V2VRx] = [V2VStateRx(receiver, frame.speed, frame.accel, frame.stamp)]
-            self._v2v_due[due].append(message)
-            if self.distance:
-                self._state_message[receiver] = (due, message)
-        elif type(frame) is V2VDistance:
-            if not self.distance:
-                return
-            rx = V2VDistanceRx(receiver, frame.distance_error, frame.stamp)
-            queued = self._state_message.get(receiver)
-            if queued is not None and queued[0] == due:
-                queued[1].append(rx)  # part of the state message sent in this tick
+        stamp = stamp_ms(t if self.platoon_clock is None else self.platoon_clock())
+        relays = self.radio.relays(self.world.p)
+        for sender in np.flatnonzero(due).tolist():
+            if sender == 0:  # the leader's radio: its state is its leader state, Hops 0
+                own: dict[type, V2VTx] = {
+                    V2VState: V2VState(0, speed, accel, stamp),
+                    V2VLeader: V2VLeader(0, speed, accel, stamp, 0),
+                }
+                if self.distance:
+                    own[V2VDistance] = V2VDistance(0, 0.0, stamp)  # at its place
             else:
-                self._v2v_due[due].append([rx])  # no state this tick (real time): on its own
-        elif self.relay == "node":
-            rx = V2VLeaderRx(receiver, frame.speed, frame.accel, frame.stamp, frame.hops)
-            self._v2v_due[self.tick + self.v2v_hop_ticks].append([rx])
+                own = self._outbox.pop(sender, {})
+            self._beacon(k, t, sender, own, np.flatnonzero(relays == sender) + 1)
+
+    def _beacon(self, k: int, t: float, sender: int, frames: dict, relayed) -> None:
+        """Vehicle ``sender``'s beacon: its state (and distance error) to its follower, its
+        leader state to the followers it relays to (``relayed``), each message on its link."""
+        messages: dict[int, list[V2VRx]] = {}
+        receiver = sender + 1
+        if receiver <= self.config.vehicles:
+            state, distance = frames.get(V2VState), frames.get(V2VDistance)
+            message: list[V2VRx] = []
+            if state is not None:
+                message.append(V2VStateRx(receiver, state.speed, state.accel, state.stamp))
+            if distance is not None and self.distance:
+                message.append(V2VDistanceRx(receiver, distance.distance_error, distance.stamp))
+            if message:
+                messages[receiver] = message
+        leader = frames.get(V2VLeader)
+        if leader is not None:  # to its follower (in its state's message) and those it relays to
+            for i in sorted({*relayed.tolist(), receiver} - {self.config.vehicles + 1}):
+                rx = V2VLeaderRx(i, leader.speed, leader.accel, leader.stamp, leader.hops)
+                messages.setdefault(i, []).append(rx)
+        for i, message in messages.items():
+            arrival = self.radio.link(sender, i, t)
+            if arrival is None:
+                self.counters.v2v_lost += len(message)
+                continue
+            tick = max(k + 1, math.ceil(arrival / self.dt - 1e-9))
+            self._v2v_due[tick].append((sender, i, message))
+
+    def _forward_v2v(self, frame: V2VTx) -> None:
+        """Node j's V2V frame, received now: into its radio, which sends it at its beacon."""
+        if 1 <= frame.node <= self.config.vehicles:
+            self._outbox[frame.node][type(frame)] = frame
 
     def _send_sensor(self, frame: FrontRange | RearRange | Speed, vehicle: int, t: float) -> None:
         msg = self.codec.encode(frame, t)
@@ -519,34 +532,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="follower I's front sensor is silent from START for DURATION s (repeatable)",
     )
     faults.add_argument("--garbage", type=float, default=0.0, help="garbage frames per tick")
-    v2v = parser.add_argument_group(
-        "V2V channel (configs with cooperative:; default simulation.v2v of the config)"
+    add_v2v_arguments(
+        parser.add_argument_group(
+            "V2V channel (configs with cooperative:; default simulation.v2v of the config)"
+        )
     )
-    for flag, key, text in (
-        ("--v2v-delay", "delay", "latency of one V2V message [s]"),
-        ("--v2v-hop-delay", "hop_delay", "latency of each relay hop of the leader state [s]"),
-        ("--v2v-loss", "loss", "probability that a V2V delivery is lost"),
-        ("--v2v-drop-at", "lost_after", "V2V lost from this plant time on [s]"),
-        ("--v2v-restore-at", "restored_at", "V2V back from this plant time on [s]"),
-    ):
-        v2v.add_argument(flag, dest=f"v2v_{key}", type=float, default=None, help=text)
-    v2v.add_argument(
-        "--v2v-relay",
-        choices=RELAYS,
-        default="radio",
-        help="radio: radios forward the leader state on reception (the simulator's channel); "
-        "node: each node relays it at its own tick (default radio)",
-    )
-
-
-def v2v_from_args(config: PlatoonConfig, args: argparse.Namespace) -> V2VSpec:
-    """The config's ``simulation.v2v`` with the ``--v2v-*`` options on top (validated alike)."""
-    values = dict((config.raw.get("simulation") or {}).get("v2v") or {})
-    for key in V2V_KEYS:
-        value = getattr(args, f"v2v_{key}")
-        if value is not None:
-            values[key] = value
-    return v2v_spec(config, values)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -575,7 +565,6 @@ def run(args: argparse.Namespace) -> int:
         record_every=args.record_every,
         wait_timeout=args.wait_timeout,
         v2v=v2v_from_args(config, args),
-        relay=args.v2v_relay,
         platoon_clock=None if args.lockstep else time.time,
     )
     shutdown.on_close(plant.close)

@@ -2,10 +2,12 @@
 
 The vehicle's V2V radio sits on the vehicle's CAN bus (emulated by the plant,
 :mod:`bridges.can.plant`). It delivers the predecessor's state as ``V2VStateRx`` and the leader
-state the predecessor relays as ``V2VLeaderRx`` (follower 1: the leader's own, ``Hops`` 0).
+state as ``V2VLeaderRx``: the leader's own (``Hops`` 0) within radio range, else as relayed in
+the beacon of a vehicle ahead (its ``V2VLeader``, with its hop count), and the copy in the
+predecessor's beacon (:mod:`ppc_embedded.sim.v2v`).
 Each tick :meth:`V2VLink.tick`
 
-1. passes every newly received state to
+1. passes every newly received state (of two leader states in one tick: the newer) to
    :meth:`~ppc_embedded.VehicleController.cooperate` with its stamp converted to the
    controller's time base: ``stamp = t - age``, ``age = now - Stamp`` in the platoon clock
    (:func:`~bridges.can.codec.stamp_age`); a stamp from the future (more than 1 ms) is counted
@@ -41,6 +43,7 @@ from typing import Any
 import can
 
 from bridges.can.codec import (
+    STAMP_MODULUS,
     Codec,
     V2VDistance,
     V2VDistanceRx,
@@ -88,6 +91,8 @@ class V2VLink:
         if self.distance_enabled:
             self._rx_types += (V2VDistanceRx,)
         self.received = 0  #: V2V frames accepted from the radio
+        self.state_received = 0  #: of which V2VStateRx (the predecessor's state)
+        self.leader_received = 0  #: of which V2VLeaderRx
         self.distance_received = 0  #: of which V2VDistanceRx
         self.distance_sent = 0  #: V2VDistance frames returned by tick()
         self.rejected = 0  #: frames dropped for a stamp from the future
@@ -117,9 +122,13 @@ class V2VLink:
         if isinstance(frame, V2VStateRx):
             self._state = frame
             self.received += 1
+            self.state_received += 1
         elif isinstance(frame, V2VLeaderRx):
-            self._leader = frame
+            held = self._leader  # two paths may deliver it (leader, predecessor): the newest
+            if held is None or _newer(frame.stamp, held.stamp):
+                self._leader = frame
             self.received += 1
+            self.leader_received += 1
         elif isinstance(frame, V2VDistanceRx):
             self._distance = frame
             self.received += 1
@@ -191,3 +200,9 @@ class V2VLink:
             self.rejected += count
             return None
         return t - max(age, 0.0)
+
+
+def _newer(stamp: int, than: int) -> bool:
+    """Is wire ``stamp`` later than ``than`` (modulo the wire's wrap, within half of it)?"""
+    delta = (stamp - than) % STAMP_MODULUS
+    return 0 < delta < STAMP_MODULUS // 2

@@ -1,7 +1,9 @@
 """V2V on CAN: the node-side link (bridges/can/v2v.py) and the plant's emulated radio.
 
 The unit tests drive :class:`~bridges.can.v2v.V2VLink` with frames and a recording stand-in for
-the controller; the HIL tests run cooperative platoons in lock-step and cut V2V mid-run.
+the controller; the HIL tests run cooperative platoons in lock-step, cut V2V mid-run and run
+the road channel (10 Hz beacons, latency, bursty loss, relays beyond the radio range) through
+the DBC's frames. Tests about the frames' timing pin ``rate_hz: None`` (a beacon every tick).
 """
 
 from __future__ import annotations
@@ -201,7 +203,7 @@ def test_plant_carries_the_distance_error_with_the_state_message():
     channel delay (50 ms = 5 ticks) as V2VStateRx + V2VDistanceRx; the leader's message to
     follower 1 carries DistanceError 0 with the leader's stamp."""
     node, rx = Codec(), [Codec() for _ in range(3)]  # one per bus: each gets the PlantSync
-    with plant_and_radios(distance_config(), V2VSpec(delay=0.05)) as (plant, radios):
+    with plant_and_radios(distance_config(), V2VSpec(rate_hz=None, delay=0.05)) as (plant, radios):
         radios[1].send(node.encode(V2VState(2, 10.0, 0.5, stamp_ms(0.0))))
         radios[1].send(node.encode(V2VDistance(2, 0.123, stamp_ms(-0.01))))
         got = []
@@ -221,7 +223,7 @@ def test_plant_loses_the_distance_error_with_its_state_and_in_an_outage():
     """20 % loss: each of node 2's messages reaches follower 3 whole (state and distance error)
     or not at all, drawn once per message; nothing arrives during the outage 0.5-1 s."""
     node, rx = Codec(), Codec()
-    spec = V2VSpec(delay=0.01, loss=0.2, lost_after=0.5, restored_at=1.0)
+    spec = V2VSpec(rate_hz=None, delay=0.01, loss=0.2, lost_after=0.5, restored_at=1.0)
     with plant_and_radios(distance_config(), spec) as (plant, radios):
         per_tick = []
         for k in range(150):
@@ -242,7 +244,8 @@ def test_plant_without_leader_distance_sends_no_distance_frames():
     """leader_distance 0: no V2VDistanceRx to follower 1, and a node's V2VDistance (a node
     with another config) is not forwarded."""
     node, rx = Codec(), [Codec() for _ in range(3)]
-    with plant_and_radios(distance_config(leader_distance=0.0), V2VSpec()) as (plant, radios):
+    spec = V2VSpec(rate_hz=None)
+    with plant_and_radios(distance_config(leader_distance=0.0), spec) as (plant, radios):
         got = []
         for k in range(5):
             radios[1].send(node.encode(V2VState(2, 10.0, 0.0, stamp_ms(k / 100))))
@@ -276,34 +279,54 @@ def test_v2v_lost_mid_run_falls_back_and_recovers(platoon):
     assert all(node.codec.rejected == 0 for node in p.nodes.values())
 
 
-def test_v2v_delay_and_loss_keep_it_cooperative(platoon):
-    """100 ms V2V latency and 20 % loss (issue 9's target): the information stays younger than
-    the timeout, so no follower falls back after the start, and the gaps stay in range."""
-    config = cooperative()
-    p = platoon("", config=config, v2v=V2VSpec(delay=0.1, loss=0.2))
-    p.run(5.0)
+def test_road_v2v_10_hz_beacons_bursty_loss_through_the_frames(platoon):
+    """Issue 20's road channel through the DBC's V2V frames, N = 10 at 100 Hz for 20 s: 10 Hz
+    beacons (each vehicle its own phase), 200 ms latency, 20 % Gilbert-Elliott loss in bursts of
+    3 beacons. Per node, the V2VStateRx frames arrive at about 10 Hz minus the losses (8 a
+    second), the lost beacons come in runs (mean 2-4.5, i.i.d. loss would give 1.25), every
+    delivered state is at least 200 ms old at its node, the leader's state reaches every
+    follower directly (Hops 0 on the wire, one hop at the node), and the gaps stay in
+    (Delta_col, Delta_con): the controllers fall back (V2V_LOST) in long bursts and come back.
+    Measured: 80.8 % of the states arrived, 114 bursts of 3.07 beacons on average."""
+    config = cooperative().replace("cooperative", timeout=1.0)
+    spec = V2VSpec(rate_hz=10.0, delay=0.2, loss=0.2, burst=3.0)
+    p = platoon("", config=config, v2v=spec)
+    counts = []
+    p.run(
+        20.0, every_tick=lambda pl: counts.append([n.v2v.state_received for n in pl.nodes.values()])
+    )
     s = p.states()
     assert_gaps_within(config, s["gap"])
-    assert not v2v_lost(s, 1.0).any()
+    ages = [node.v2v.leader_age for node in p.nodes.values()]
+    assert min(ages) >= 0.2 - 1e-9
+    assert [node.v2v.leader_hops for node in p.nodes.values()] == [1] * 10
+    arrivals = np.diff(np.array(counts), axis=0) > 0  # a tick in which a state arrived
+    runs = []
+    for follower in arrivals.T:
+        ticks = np.flatnonzero(follower)
+        beacons = np.rint(np.diff(ticks) / 10.0).astype(int)  # 10 ticks per beacon
+        assert set(beacons) <= set(range(1, 40))  # one state per beacon at most
+        runs += [b - 1 for b in beacons if b > 1]  # lost beacons in a row
+    share = arrivals.sum() / (10 * 199)  # about 199 beacons per follower in 19.9 s
+    assert 0.74 < share < 0.86, f"{share:.3f} of the states arrived"  # 20 % lost
+    assert 2.0 < np.mean(runs) < 4.5, f"mean burst {np.mean(runs):.2f}"
     lost, delivered = p.plant.counters.v2v_lost, p.plant.counters.v2v_delivered
     assert 0.15 < lost / (lost + delivered) < 0.25
-    ages = [node.v2v.leader_age for node in p.nodes.values()]
-    assert min(ages) >= 0.1 - 1e-9 and max(ages) < 0.5
-    # relay="radio": the radios forward on reception, follower i's copy took i hops
-    assert [node.v2v.leader_hops for node in p.nodes.values()] == list(range(1, 11))
+    assert all(node.v2v.rejected == 0 and node.codec.rejected == 0 for node in p.nodes.values())
 
 
-def test_node_relay_costs_a_tick_per_hop(platoon):
-    """relay="node": each node relays the leader state at its own tick, so follower i's copy has
-    taken i hops and is at least delay + (i - 1) / rate_hz old (here delay = 20 ms, hop_delay 0
-    rounds up to one tick)."""
+def test_beyond_radio_range_the_leader_state_is_relayed_in_beacons(platoon):
+    """range 8.5 m with 4 m gaps: followers 1-2 hear the leader's beacon, every other follower
+    gets the leader state from the V2VLeader frame of the foremost node within its range (two
+    vehicles ahead), one hop more each time: follower i's copy took ceil(i / 2) hops and (a
+    beacon every tick, 20 ms latency, no loss) is 20 ms old per hop."""
     config = cooperative()
-    p = platoon("", config=config, v2v=V2VSpec(delay=0.02), relay="node")
+    p = platoon("", config=config, v2v=V2VSpec(rate_hz=None, delay=0.02, range=8.5))
     p.run(1.0)
-    dt = 1.0 / config.rate_hz
     for i, node in p.nodes.items():
-        assert node.v2v.leader_hops == i
-        assert node.v2v.leader_age == pytest.approx(0.02 + (i - 1) * dt, abs=1e-6)
+        hops = math.ceil(i / 2)
+        assert node.v2v.leader_hops == hops
+        assert node.v2v.leader_age == pytest.approx(0.02 * hops, abs=1e-6)
 
 
 def funnels_held(s) -> np.ndarray:
@@ -330,7 +353,7 @@ def test_distance_error_to_the_leader_in_lock_step(platoon):
     the leader (to 3 mm) and the tail's is no larger than follower 1's: the errors do not add
     up (measured: 13.5 vs 14.3 mm; with leader_distance 0, 106 vs 14.2 mm)."""
     config = distance_config(8)
-    p = platoon("", config=config, v2v=V2VSpec(delay=0.05, loss=0.1))
+    p = platoon("", config=config, v2v=V2VSpec(rate_hz=None, delay=0.05, loss=0.1))
     ticks = 20 * 100
     p.run(20.0)
     s = p.states()
@@ -357,7 +380,7 @@ def test_distance_error_lost_mid_run_falls_back_and_recovers(platoon):
     stay in (Delta_col, Delta_con), distance frames flow again after the cut, the flag clears
     and each E_i is again the true distance error to the leader."""
     config = distance_config(8)
-    p = platoon("", config=config, v2v=V2VSpec(lost_after=3.0, restored_at=5.0))
+    p = platoon("", config=config, v2v=V2VSpec(rate_hz=None, lost_after=3.0, restored_at=5.0))
     received = []
     for seconds in (3.0, 2.0, 3.0):  # before, during and after the cut
         p.run(seconds)
@@ -400,7 +423,13 @@ def test_large_platoon_150_nodes_on_one_bus(request, tmp_path):
     buses = [bus() for _ in range(151)]
     states = tmp_path / "states.csv"
     plant = CanPlant(
-        config, buses[:1], lockstep=True, states_csv=states, record_every=10, wait_timeout=10.0
+        config,
+        buses[:1],
+        lockstep=True,
+        states_csv=states,
+        record_every=10,
+        wait_timeout=10.0,
+        v2v=V2VSpec(rate_hz=None),  # ideal V2V: a message every tick (the road: issue 20)
     )
     nodes = [
         CanNode(config, i, buses[i], lockstep=True, status_rate_hz=10.0) for i in range(1, 151)
@@ -444,6 +473,11 @@ def test_plant_v2v_options_override_the_config():
     assert v2v_from_args(config, parser.parse_args(base)) == V2VSpec(delay=0.05, loss=0.1)
     args = parser.parse_args([*base, "--v2v-loss", "0.2", "--v2v-drop-at", "30"])
     assert v2v_from_args(config, args) == V2VSpec(delay=0.05, loss=0.2, lost_after=30.0)
-    assert parser.parse_args([*base, "--v2v-relay", "node"]).v2v_relay == "node"
+    args = parser.parse_args([*base, "--v2v-rate", "0", "--v2v-burst", "3", "--v2v-range", "300"])
+    assert v2v_from_args(config, args) == V2VSpec(
+        rate_hz=None, delay=0.05, loss=0.1, burst=3.0, range=300.0
+    )
     with pytest.raises(ConfigError, match=r"simulation\.v2v\.loss"):
         v2v_from_args(config, parser.parse_args([*base, "--v2v-loss", "1.5"]))
+    with pytest.raises(ConfigError, match=r"simulation\.v2v\.burst"):
+        v2v_from_args(config, parser.parse_args([*base, "--v2v-burst", "0.5"]))

@@ -30,8 +30,8 @@ data (:func:`gain_set`:
 ``tuned`` = ``config/baselines/tuned_100hz.yaml``, found by ``benchmarks/tune_baselines.py``
 for the Section V-A plant at 100 Hz, or a YAML file). Accelerations are measured as the speed
 change over the last tick (an accelerometer). V2V goes through :class:`ppc_embedded.sim.v2v.
-Channel` with the config's ``simulation.v2v`` (delay, multi-hop delay of the leader's state,
-loss, outage; ``v2v_delay`` overrides the delay); a message sent in a tick is used in the next
+Channel` with the config's ``simulation.v2v`` (beacons, latency, loss, clocks, relays, outage;
+``v2v_delay`` overrides the delay), as PPC's does: a message sent in a tick is used in the next
 one at the earliest, and a lost one leaves the receiver with the newest it holds (as Plexe's
 CACC keeps the last packet).
 """
@@ -79,8 +79,9 @@ SATURATED = int(Status.SATURATED)
 
 
 class _Inbox:
-    """The newest V2V information each follower holds: its predecessor's acceleration and the
-    tick it was sent, the leader's speed and acceleration (held while nothing arrives)."""
+    """The newest V2V information each follower holds (held while nothing arrives): its
+    predecessor's acceleration and broadcast value (Ploeg: its desired acceleration), the
+    leader's speed and acceleration, through :class:`~ppc_embedded.sim.v2v.Channel`."""
 
     def __init__(self, config: PlatoonConfig, plant: Plant, seed: int, delay: float | None):
         spec = v2v_spec(config)
@@ -89,21 +90,20 @@ class _Inbox:
                 raise ValueError(f"v2v_delay must be a finite delay >= 0 s, got {delay!r}")
             spec = dataclasses.replace(spec, delay=delay)
         n = config.vehicles
-        self.dt = 1.0 / config.rate_hz
-        self.channel = Channel(spec, n, self.dt, np.random.default_rng([seed, 3]))
+        self.channel = Channel(spec, n, 1.0 / config.rate_hz, np.random.default_rng([seed, 3]))
         self.leader_speed = np.full(n, plant.v[0])  # as if the state at t = 0 had arrived
         self.leader_accel = np.zeros(n)
         self.predecessor_accel = np.zeros(n)
-        self.predecessor_tick = np.zeros(n, dtype=np.int64)
+        self.predecessor_value = np.zeros(n)
 
-    def receive(self, k: int, t: float, speeds: np.ndarray) -> None:
-        leader, predecessor = self.channel.deliver(k, t, speeds)
+    def receive(self, k: int, t: float) -> None:
+        leader, predecessor = self.channel.receive(k, t)
         got = np.isfinite(leader[0])
         self.leader_speed[got] = leader[1][got]
         self.leader_accel[got] = leader[2][got]
         got = np.isfinite(predecessor[0])
         self.predecessor_accel[got] = predecessor[2][got]
-        self.predecessor_tick[got] = np.rint(predecessor[0][got] / self.dt).astype(np.int64)
+        self.predecessor_value[got] = predecessor[3][got]
 
 
 class LongitudinalLaw:
@@ -162,9 +162,12 @@ class LongitudinalLaw:
         v = self.plant.v  # the neighbours' speeds: range rate (radar) or V2V
         measured = (v - self._last_speeds) / self.dt  # accelerometers, index 0 = leader
         self._last_speeds[:] = v
+        k = round(t / self.dt)
         if self.inbox is not None:
-            self.inbox.receive(round(t / self.dt), t, v)
+            self.inbox.receive(k, t)
         accel = self.acceleration(front_gaps, v, measured)
+        if self.inbox is not None:  # the beacons due now, with this tick's state
+            self.inbox.channel.broadcast(k, t, v, self.plant.p, self.broadcast(measured))
         force = np.clip(
             self.mass * accel - self.drag(speeds), -self.output_limit, self.output_limit
         )
@@ -175,6 +178,11 @@ class LongitudinalLaw:
         """Desired accelerations of the followers from their gaps, the speeds and measured
         accelerations of the whole string (each law uses only what its sensors give it)."""
         raise NotImplementedError
+
+    def broadcast(self, a: np.ndarray) -> np.ndarray | None:
+        """The value each vehicle (N+1, the leader first) sends in its beacons besides its
+        speed and acceleration; None: nothing (cooperative laws only)."""
+        return None
 
 
 class LinearBaseline(LongitudinalLaw):
@@ -255,16 +263,11 @@ class PloegCACC(LongitudinalLaw):
     ) -> None:
         super().__init__(config, plant, **kw)
         self.headway, self.kp, self.kd = headway, kp, kd
-        n = config.vehicles
-        self.u = np.zeros(n)
-        # what each vehicle sent, by tick: column 0 the leader's acceleration, then u_1..u_N
-        self.sent = np.zeros((self.inbox.channel.depth, n + 1))
-        self.senders = np.arange(n)
-        self.tick = 0
+        self.u = np.zeros(config.vehicles)
 
     def acceleration(self, gaps, v, a):
-        h, depth = self.headway, len(self.sent)
-        received = self.sent[self.inbox.predecessor_tick % depth, self.senders]
+        h = self.headway
+        received = self.inbox.predecessor_value  # u_{i-1} as sent (the leader's: its a_0)
         own = v[1:]
         du = (
             -self.u
@@ -273,9 +276,10 @@ class PloegCACC(LongitudinalLaw):
             + received
         ) / h
         self.u += du * self.dt
-        self.sent[self.tick % depth] = np.concatenate([a[:1], self.u])
-        self.tick += 1
         return self.u
+
+    def broadcast(self, a):
+        return np.append(a[:1], self.u)
 
 
 LAWS = {law.name: law for law in (ACC, CACC, PloegCACC)}

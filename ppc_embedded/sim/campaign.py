@@ -53,6 +53,8 @@ import numpy as np
 import yaml
 
 from ppc_embedded.config import ConfigError, PlatoonConfig, load_config, parse_config
+from ppc_embedded.sim.leaders import PROFILES as ROAD_PROFILES
+from ppc_embedded.sim.report import CONFIDENCE, DEFAULT_TARGET
 from ppc_embedded.sim.scenario import simulation_spec
 
 __all__ = [
@@ -77,7 +79,9 @@ METRIC_COLUMNS = {
     "first_violation_vehicle": "int64",  # 1..N, null if held
     "margin": "float64",  # smallest funnel margin of the true gaps (< 0: left the funnel)
     "margin_vehicle": "int64",
+    "collision": "bool",  # a gap reached Delta_col
     "min_gap": "float64",
+    "min_gap_vehicle": "int64",  # whose gap it was (1..N)
     "max_gap": "float64",
     "peak_u": "float64",  # max |output| over vehicles and ticks
     "saturation": "float64",  # largest share of ticks with a vehicle's output at its limit
@@ -87,6 +91,10 @@ METRIC_COLUMNS = {
     "amplification_inf": "float64",
     "amplification_l2": "float64",
     "string_stable": "bool",
+    "leader_peak_accel": "float64",  # m/s^2, the leader's largest acceleration
+    "leader_peak_decel": "float64",  # m/s^2, its largest deceleration
+    "mass_min": "float64",  # kg, the lightest and heaviest follower drawn (dynamic mode)
+    "mass_max": "float64",
     "vehicle_seconds": "float64",  # N * simulated duration
     "wall_s": "float64",
     "error": "string",  # null unless the run failed
@@ -94,6 +102,9 @@ METRIC_COLUMNS = {
 FAULT_KINDS = ("sensor_dropout",)
 PROFILE_STEP = 0.05  # s between the samples of a random leader profile
 RECORD_HZ = 1.0  # runs keep only their metrics (computed on every tick); replays record more
+SCENARIO_COLUMNS = ("leader_peak_accel", "leader_peak_decel", "mass_min", "mass_max")
+WORLD_KEYS = ("platoon.vehicles",)  # besides simulation.*: what a certifying campaign may vary
+CERTIFY_FILE = "certify.yaml"  # in the shipped campaigns/: which campaigns certify which config
 
 
 # --- the campaign file ---------------------------------------------------------------------------
@@ -154,14 +165,16 @@ class Campaign:
     leaders: tuple[dict, ...] = ()
     faults: tuple[FaultSpec, ...] = ()
     raw: dict = field(default_factory=dict, repr=False)
+    target: float = DEFAULT_TARGET  # the Clopper-Pearson bound an OK verdict needs
 
     @property
     def digest(self) -> str:
-        """sha256 of the base config and the scenario space (not ``runs``: more runs extend)."""
+        """sha256 of the base config and the scenario space (not ``runs``: more runs extend; not
+        ``target``: it judges the runs, it does not change them)."""
         text = json.dumps(
             {
                 "config": self.base.raw,
-                "campaign": {k: v for k, v in self.raw.items() if k != "runs"},
+                "campaign": {k: v for k, v in self.raw.items() if k not in ("runs", "target")},
             },
             sort_keys=True,
             default=str,
@@ -184,11 +197,17 @@ class Campaign:
             values["simulation.seed"] = int(rng.integers(2**31))
         random_leader = None
         if self.leaders:
-            leader = copy.deepcopy(self.leaders[int(rng.integers(len(self.leaders)))])
-            values["leader"] = leader["profile"]
-            if leader["profile"] == "random":
-                random_leader = (leader, int(rng.integers(2**63)))
+            entry = self.leaders[int(rng.integers(len(self.leaders)))]
+            values["leader"] = entry["profile"]
+            if entry["profile"] == "random":
+                random_leader = (copy.deepcopy(entry), int(rng.integers(2**63)))
                 leader = {"profile": "csv", "path": "<random>"}
+            else:
+                leader = {}
+                for key, value in entry.items():
+                    if isinstance(value, Draw):  # a road profile's parameter, a column
+                        value = values[f"leader.{key}"] = value.sample(rng, n)
+                    leader[key] = copy.deepcopy(value)
             simulation["leader"] = leader
         for path, draw in self.parameters.items():  # in order: platoon.vehicles before lists
             vehicles = (raw.get("platoon") or {}).get("vehicles")
@@ -249,9 +268,11 @@ def load_campaign(
     runs: int | None = None,
     seed: int | None = None,
     duration: float | None = None,
+    target: float | None = None,
 ) -> Campaign:
     """Read and validate a campaign file (``None``: vehicle draws only); see the module doc.
-    ``runs``, ``seed`` and ``duration`` (``simulation.duration`` of every run) override it."""
+    ``runs``, ``seed``, ``duration`` (``simulation.duration`` of every run) and ``target`` (the
+    bound an OK verdict needs) override it."""
     source = str(path) if path is not None else "<cli>"
     data: Any = {}
     if path is not None:
@@ -277,12 +298,14 @@ def load_campaign(
             runs=parser.count(raw.get("runs"), "runs", 1),
             seed=parser.count(raw.get("seed"), "seed", 0),
         )
+    if target is not None:
+        campaign = replace(campaign, target=parser.target(target))
     campaign.case(0)  # a first validation of the space; every case validates itself
     return campaign
 
 
 class _CampaignParser:
-    KEYS = ("runs", "seed", "parameters", "leaders", "faults")
+    KEYS = ("runs", "seed", "target", "parameters", "leaders", "faults")
 
     def __init__(self, source: str) -> None:
         self.source = source
@@ -358,6 +381,7 @@ class _CampaignParser:
                 self.fault(v, f"faults.{k}") for k, v in enumerate(self.list("faults", data))
             ),
             raw=json.loads(json.dumps({**data, "runs": runs, "seed": seed}, default=str)),
+            target=self.target(data.get("target", DEFAULT_TARGET)),
         )
 
     def list(self, key: str, data: Mapping) -> list:
@@ -366,10 +390,25 @@ class _CampaignParser:
             raise self.error(key, f"must be a list, got {type(value).__name__}")
         return value
 
+    def target(self, value: Any) -> float:
+        target = self.number(value, "target")
+        if not 0 < target < 1:
+            raise self.error("target", f"must be in (0, 1), got {target:g}")
+        return target
+
     def leader(self, value: Any, key: str) -> dict:
         if not isinstance(value, Mapping) or "profile" not in value:
             raise self.error(key, "must be a mapping with a profile")
         leader = dict(value)
+        if leader["profile"] in ROAD_PROFILES:  # each parameter a value or a distribution
+            allowed = set(ROAD_PROFILES[leader["profile"]])
+            unknown = sorted(set(leader) - allowed - {"profile"}, key=str)
+            if unknown:
+                raise self.error(f"{key}.{unknown[0]}", f"unknown key (allowed: {sorted(allowed)})")
+            return {
+                name: v if name == "profile" else self.draw(v, f"{key}.{name}")
+                for name, v in leader.items()
+            }
         if leader["profile"] != "random":
             return leader  # validated with each run's simulation section
         bounds = {"max_speed", "max_accel", "max_jerk", "min_speed", "start_speed", "hold"}
@@ -547,7 +586,8 @@ class _FaultyInputs:
 
 
 def simulate_run(case: RunCase, record_hz: float = RECORD_HZ, workdir: Path | None = None):
-    """Simulate ``case`` (its random leader written into ``workdir`` or a temporary folder)."""
+    """Simulate ``case`` (its random leader written into ``workdir`` or a temporary folder).
+    ``result.extra["scenario"]``: the physical quantities of the run (:func:`scenario_values`)."""
     from ppc_embedded.sim.engine import simulate
 
     with tempfile.TemporaryDirectory(prefix="ppc-campaign-") as scratch:
@@ -562,29 +602,55 @@ def simulate_run(case: RunCase, record_hz: float = RECORD_HZ, workdir: Path | No
             def factory(cfg, plant):
                 return _FaultyInputs(cfg, case.faults)
 
-        return simulate(config, record_hz=record_hz, controllers=factory)
+        result = simulate(config, record_hz=record_hz, controllers=factory)
+        result.extra["scenario"] = scenario_values(config, result.spec)
+        return result
+
+
+def scenario_values(config: PlatoonConfig, spec) -> dict[str, float]:
+    """The leader's peak acceleration and deceleration (sampled every 10 ms) and the lightest
+    and heaviest follower drawn (NaN in kinematic mode): what a run's margin is plotted against
+    besides the drawn parameters."""
+    from ppc_embedded.sim.models import build_plant, make_leader
+
+    leader = make_leader(spec.leader)
+    t = np.arange(0.0, spec.duration + 1e-9, 0.01)
+    accel = np.diff([leader.speed(x) for x in t]) / 0.01
+    plant, _ = build_plant(config, spec)
+    masses = getattr(plant.followers, "mass", None)
+    return {
+        "leader_peak_accel": float(max(0.0, accel.max(initial=0.0))),
+        "leader_peak_decel": float(max(0.0, -accel.min(initial=0.0))),
+        "mass_min": math.nan if masses is None else float(np.min(masses)),
+        "mass_max": math.nan if masses is None else float(np.max(masses)),
+    }
 
 
 def simulate_case(case: RunCase) -> dict:
     """Run ``case``; the metric columns of its row (module-level: it pickles for Dask)."""
-    m = simulate_run(case).metrics
+    result = simulate_run(case)
+    m = result.metrics
     config_n = len(m.funnel_held)
     held = bool(m.funnel_held.all())
     first = int(np.nanargmin(m.first_violation)) if not held else None
     worst = int(np.argmin(np.nan_to_num(m.position_margin, nan=-np.inf)))  # NaN: diverged
+    closest = int(np.argmin(np.nan_to_num(m.min_gap, nan=-np.inf)))
     duration = float((case.raw.get("simulation") or {}).get("duration", 120.0))
     collision = case.raw["platoon"]["collision_gap"]
     connectivity = case.raw["platoon"]["connectivity_gap"]
     stable = getattr(m, "string_stable", None)
     peak_error = getattr(m, "peak_error", None)
+    min_gap = float(m.min_gap[closest])
     return {
         "held": held,
-        "gaps_ok": bool(m.min_gap.min() > collision and m.max_gap.max() < connectivity),
+        "gaps_ok": bool(min_gap > collision and m.max_gap.max() < connectivity),
         "first_violation_t": math.nan if first is None else float(m.first_violation[first]),
         "first_violation_vehicle": None if first is None else first + 1,
         "margin": float(m.position_margin[worst]),
         "margin_vehicle": worst + 1,
-        "min_gap": float(m.min_gap.min()),
+        "collision": not min_gap > collision,  # NaN (diverged) counts
+        "min_gap": min_gap,
+        "min_gap_vehicle": closest + 1,
         "max_gap": float(m.max_gap.max()),
         "peak_u": float(m.max_abs_output.max()),
         "saturation": float(m.saturated_fraction.max()),
@@ -594,6 +660,7 @@ def simulate_case(case: RunCase) -> dict:
         "amplification_inf": float(getattr(m, "amplification_inf", math.nan)),
         "amplification_l2": float(getattr(m, "amplification_l2", math.nan)),
         "string_stable": None if stable is None else bool(stable),
+        **result.extra["scenario"],
         "vehicle_seconds": config_n * duration,
     }
 
@@ -695,7 +762,7 @@ def _cell(value: Any, kind: str) -> Any:
 
 # --- the command ---------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("config", help="platoon YAML to certify")
+    parser.add_argument("config", nargs="?", help="platoon YAML to certify")
     parser.add_argument("--campaign", help="campaign YAML (scenario space); default: vehicle draws")
     parser.add_argument("--runs", type=int, help="override the campaign's runs")
     parser.add_argument("--seed", type=int, help="override the campaign's seed")
@@ -707,6 +774,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true", help="skip runs already in the file")
     parser.add_argument("--force", action="store_true", help="replace an existing results file")
     parser.add_argument("--margin", type=float, default=0.05, help="required funnel margin")
+    parser.add_argument(
+        "--target",
+        type=float,
+        help="the Clopper-Pearson bound on a violation an OK verdict needs (default: the "
+        f"campaign's target:, else {DEFAULT_TARGET:g})",
+    )
     parser.add_argument("--worst", type=int, default=5, help="worst runs written for replay")
     parser.add_argument("--retries", type=int, default=2, help="resubmissions of a lost run")
     parser.add_argument("--replay", type=int, metavar="RUN", help="simulate one run and plot it")
@@ -715,6 +788,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="write the verdict as the start-up record NAME.verdict.json beside CONFIG "
         "(replaces the one there)",
+    )
+    parser.add_argument(
+        "--certify",
+        nargs="*",
+        metavar="NAME",
+        help="run the campaigns of the shipped configs (all, or these) as "
+        f"campaigns/{CERTIFY_FILE} defines them and rewrite their verdict records",
     )
     parser.add_argument("--no-progress", action="store_true")
 
@@ -730,6 +810,10 @@ def run(args: argparse.Namespace) -> int:
     from ppc_embedded.sim.runner import MissingDependency
 
     try:
+        if args.certify is not None:
+            return certify(args)
+        if args.config is None:
+            raise ConfigError("ppc campaign: give a CONFIG (or --certify)")
         return _run(args)
     except (MissingDependency, ConnectionError) as exc:
         print(f"ppc campaign: {exc}", file=sys.stderr)
@@ -737,19 +821,32 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ppc_embedded.sim import report
-    from ppc_embedded.sim.runner import run_many
-
     campaign = load_campaign(
         load_config(args.config),
         args.campaign,
         runs=args.runs,
         seed=args.seed,
         duration=args.duration,
+        target=args.target,
     )
     out = _output_folder(args)
     if args.replay is not None:
         return replay(campaign, args.replay, out / "replay", campaign_file=args.campaign)
+    summary = execute(campaign, out, args, args.config, args.campaign)
+    if args.verdict:
+        entry = campaign_entry(campaign, summary, args.campaign)
+        if entry is not None:
+            path = _write_record(campaign.base, [entry], "vehicle")
+            print(f"wrote {path}")
+    return 0 if summary.ok else 1
+
+
+def execute(campaign: Campaign, out: Path, args, config_arg: str, campaign_arg: str | None):
+    """Run ``campaign`` into ``out`` (Parquet rows, report, worst runs); its Summary. ``args``:
+    the command's options (workers, scheduler, resume, force, margin, worst, retries, ...)."""
+    from ppc_embedded.sim import report
+    from ppc_embedded.sim.runner import run_many
+
     cases = [campaign.case(i) for i in range(campaign.runs)]
     columns = _columns(cases)
     store = ResultStore(out / "results.parquet", columns)
@@ -759,7 +856,7 @@ def _run(args: argparse.Namespace) -> int:
     seen = {row["run"] for row in done if row["run"] < campaign.runs}
     todo = [case for case in cases if case.index not in seen]
     print(
-        f"campaign {campaign.digest}: {campaign.runs} runs of {args.config}"
+        f"campaign {campaign.digest}: {campaign.runs} runs of {config_arg}"
         f" ({len(seen)} already in {store.path}, {len(todo)} to run)",
         file=sys.stderr,
     )
@@ -790,9 +887,9 @@ def _run(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - started
     rows = _pyarrow().parquet.read_table(store.path).to_pylist()
     rows = [row for row in rows if row["run"] < campaign.runs]  # the report covers --runs
-    summary = report.summarise(rows, margin=args.margin)
+    summary = report.summarise(rows, margin=args.margin, target=campaign.target)
     worst = [
-        write_replay(campaign, cases[i], out / "worst", args.config, args.campaign)
+        write_replay(campaign, cases[i], out / "worst", config_arg, campaign_arg)
         for i in summary.worst[: max(0, args.worst)]
     ]
     figures = []
@@ -802,26 +899,89 @@ def _run(args: argparse.Namespace) -> int:
 
         result = simulate_run(cases[simulated[0]], record_hz=50.0, workdir=out / "worst")
         figures = plot_result(result, out / "worst", prefix=f"run_{simulated[0]:05d}_")
-    parameters = [k for k, t in columns.items() if k not in METRIC_COLUMNS and t != "json"]
+    drawn = [k for k in columns if k not in METRIC_COLUMNS]
     md = report.write_report(
         rows,
         summary,
         out,
-        parameters=parameters,
+        parameters=drawn + list(SCENARIO_COLUMNS),
         replays=worst,
         figures=figures,
-        title=f"ppc campaign {args.config}"
-        + (f" --campaign {args.campaign}" if args.campaign else ""),
+        title=f"ppc campaign {config_arg}"
+        + (f" --campaign {campaign_arg}" if campaign_arg else ""),
         wall_s=wall,
+        collision_gap=campaign.base.collision_gap,
     )
     print(summary.format())
     for path, _ in worst:
         print(f"  replay: ppc simulate {path}")
     print(f"wrote {store.path}, {md}")
-    verdict = _write_verdict(campaign, summary) if args.verdict else None
-    if verdict:
-        print(f"wrote {verdict}")
-    return 0 if summary.ok else 1
+    return summary
+
+
+# --- certification of the shipped configs --------------------------------------------------------
+def certification(names: list[str] | None = None) -> dict[str, dict]:
+    """The shipped configs' certification (``campaigns/certify.yaml``): config name -> ``{purpose,
+    campaigns}``, validated (every shipped config has one; ``names``: only these)."""
+    from ppc_embedded.resources import shipped_configs, shipped_path
+
+    path = shipped_path(f"campaigns/{CERTIFY_FILE}")
+    data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    source = str(path)
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{source}: must map config names to {{purpose, campaigns}}")
+    shipped = shipped_configs()
+    missing = sorted(set(shipped) - set(data))
+    if missing:
+        raise ConfigError(f"{source}: no certification for {', '.join(missing)}")
+    out = {}
+    for name, entry in data.items():
+        if name not in shipped:
+            raise ConfigError(f"{source}: {name}: not a shipped config")
+        if not isinstance(entry, Mapping) or set(entry) != {"purpose", "campaigns"}:
+            raise ConfigError(f"{source}: {name}: needs exactly purpose: and campaigns:")
+        from ppc_embedded.verdict import PURPOSES
+
+        if entry["purpose"] not in PURPOSES:
+            raise ConfigError(f"{source}: {name}.purpose: must be one of {', '.join(PURPOSES)}")
+        files = entry["campaigns"]
+        if not isinstance(files, list) or not files:
+            raise ConfigError(f"{source}: {name}.campaigns: a non-empty list of campaign files")
+        for file in files:
+            if not shipped_path(f"campaigns/{file}").is_file():
+                raise ConfigError(f"{source}: {name}.campaigns: no campaigns/{file}")
+        out[name] = {"purpose": entry["purpose"], "campaigns": list(files)}
+    if names:
+        unknown = sorted(set(names) - set(out))
+        if unknown:
+            raise ConfigError(f"--certify: {', '.join(unknown)}: not a shipped config")
+        out = {name: out[name] for name in names}
+    return out
+
+
+def certify(args: argparse.Namespace) -> int:
+    """``ppc campaign --certify [NAME ...]``: every campaign of every (named) shipped config,
+    then its record from all of them (OK only if each is OK); exit 0 when all are OK."""
+    from ppc_embedded.resources import shipped_path
+
+    names = [n if n.endswith(".yaml") else f"{n}.yaml" for n in args.certify]
+    plan = certification(names)
+    verdicts = {}
+    for name, entry in plan.items():
+        config = load_config(shipped_path(name))
+        entries = []
+        for file in entry["campaigns"]:
+            path = shipped_path(f"campaigns/{file}")
+            campaign = load_campaign(config, path, runs=args.runs, seed=args.seed)
+            out = (args.out or Path("out") / "certify") / Path(name).stem / Path(file).stem
+            summary = execute(campaign, out, args, name, str(path))
+            entries.append(campaign_entry(campaign, summary, file, certifying=True))
+        record = _write_record(config, entries, entry["purpose"])
+        verdicts[name] = json.loads(record.read_text())["verdict"]
+        print(f"{name}: {verdicts[name]} ({entry['purpose']}) -> {record}")
+    for name, verdict in verdicts.items():
+        print(f"  {name:28s} {verdict}")
+    return 0 if all(v == "OK" for v in verdicts.values()) else 1
 
 
 def _columns(cases: list[RunCase]) -> dict[str, str]:
@@ -896,23 +1056,101 @@ def replay(campaign: Campaign, index: int, folder: Path, campaign_file: str | No
     return 0 if summary["funnels_held"] else 1
 
 
-def _write_verdict(campaign: Campaign, summary) -> Path | None:
-    """The start-up record the nodes verify (api item 4), if ppc_embedded.verdict exists and
-    the campaign varied only the simulated world (not the controller's own settings)."""
-    try:
-        from ppc_embedded import verdict
-    except ImportError:
-        print("note: ppc_embedded.verdict is not available; no verdict record written")
-        return None
-    swept = [p for p in campaign.parameters if not p.startswith("simulation.")]
+def campaign_entry(
+    campaign: Campaign, summary, file: str | None, certifying: bool = False
+) -> dict | None:
+    """What a verdict record keeps of one campaign: its outcome and scenario space (None, with
+    a note, when it varied the controller's own settings: it says nothing about this config).
+    ``platoon.vehicles`` may vary: the record says at which N the config was certified."""
+    swept = [
+        p for p in campaign.parameters if not p.startswith("simulation.") and p not in WORLD_KEYS
+    ]
     if swept:
+        if certifying:
+            raise ConfigError(f"{file}: varies {', '.join(swept)}: it cannot certify a config")
         print(f"note: no verdict record: the campaign varies {', '.join(swept)} of the config")
         return None
+    name = Path(file).name if file else "(vehicle draws)"
+    space = {k: v for k, v in campaign.raw.items() if k not in ("runs", "seed", "target")}
+    return {
+        "file": name,
+        "digest": campaign.digest,
+        "seed": campaign.seed,
+        "runs": summary.runs,
+        "completed": summary.completed,
+        "errors": len(summary.errors),
+        "violations": len(summary.violations),
+        "collisions": len(summary.collisions),
+        "thin": len(summary.thin),
+        "upper_95": summary.upper_95,
+        "confidence": CONFIDENCE,
+        "target": summary.target,
+        "closest_margin": None if math.isnan(summary.closest) else summary.closest,
+        "min_gap": None if math.isnan(summary.min_gap) else summary.min_gap,
+        "verdict": summary.verdict,
+        "summary": (
+            f"{name}: {summary.verdict}, {summary.completed} runs, "
+            f"{len(summary.violations)} violations ({len(summary.collisions)} at Delta_col), "
+            f"bound {summary.upper_95:.3g} (target {summary.target:g}); " + describe_space(campaign)
+        ),
+        "space": space,
+        "worst": [
+            {"run": run, "margin": None if math.isnan(margin) else margin}
+            for run, margin in zip(summary.worst[:5], summary.worst_margins, strict=False)
+        ],
+    }
+
+
+def describe_space(campaign: Campaign) -> str:
+    """One line: the scenario space (N, leaders, every drawn or fixed parameter, faults)."""
+
+    def draw(d: Draw) -> str:
+        if d.kind == "uniform":
+            return f"U[{d.values[0]:g}, {d.values[1]:g}]" + (
+                " per vehicle" if d.per_vehicle else ""
+            )
+        if d.kind == "choice":
+            return "one of " + "/".join(str(v) for v in d.values)
+        return str(d.values[0])
+
+    parts = [f"N = {campaign.base.vehicles}"]
+    if campaign.leaders:
+        leaders = []
+        for entry in campaign.leaders:
+            extra = [f"{k} {draw(v)}" for k, v in entry.items() if isinstance(v, Draw)]
+            leaders.append(entry["profile"] + (f" ({', '.join(extra)})" if extra else ""))
+        parts.append("leaders: " + "; ".join(leaders))
+    for path, d in campaign.parameters.items():
+        parts.append(f"{path.removeprefix('simulation.')} {draw(d)}")
+    if campaign.faults:
+        parts.append(f"{len(campaign.faults)} fault kinds")
+    return ", ".join(parts)
+
+
+def _write_record(config: PlatoonConfig, entries: list[dict], purpose: str) -> Path:
+    """The record of ``config`` from its campaigns: OK if each is, NO if one is NO, else
+    INSUFFICIENT; margins and seeds of the worst runs of each."""
+    from ppc_embedded import verdict
+
+    states = [e["verdict"] for e in entries]
+    state = "NO" if "NO" in states else "INSUFFICIENT" if "INSUFFICIENT" in states else "OK"
+    evidence = "ppc campaign: " + "; ".join(
+        f"{e['file']} {e['completed']} runs, {e['violations']} violations, bound "
+        f"{e['upper_95']:.3g} <= {e['target']:g}"
+        if e["verdict"] == "OK"
+        else f"{e['file']} {e['verdict']}: {e['completed']} runs, {e['violations']} violations, "
+        f"bound {e['upper_95']:.3g} (target {e['target']:g})"
+        for e in entries
+    )
     return verdict.write_verdict(
-        campaign.base,
-        ok=summary.ok,
-        rate_hz=campaign.base.rate_hz,
-        margins=summary.margins,
-        seeds=summary.seeds,
-        evidence=f"ppc campaign, {summary.completed} runs",
+        config,
+        ok=state == "OK",
+        verdict=state,
+        rate_hz=config.rate_hz,
+        margins=[w["margin"] for e in entries for w in e["worst"] if w["margin"] is not None],
+        seeds=[],
+        evidence=evidence,
+        kind="campaign",
+        purpose=purpose,
+        campaigns=entries,
     )

@@ -10,9 +10,12 @@ Two integration modes (``simulation.integrator``):
   and the output limit still apply (so the right-hand side stays finite); rate limits and sensor
   models do not. Use it to tell what the design promises from what a sampled loop delivers.
 
-With a ``cooperative:`` section the controllers get V2V information each tick from the
-channel of :mod:`ppc_embedded.sim.v2v` (``simulation.v2v``: delay, loss, relay, outage) in the
-sampled mode; the accurate mode gives them ideal, current speeds of leader and predecessor.
+With a ``cooperative:`` section the controllers get V2V information from the channel of
+:mod:`ppc_embedded.sim.v2v` (``simulation.v2v``: beacons, latency, loss, clocks, relays, outage)
+in the sampled mode: each tick first what arrived (``cooperate``), then the step, then the
+beacons due in that tick go out with its state (and each vehicle's distance error to the leader
+with ``cooperative.leader_distance``). The accurate mode gives them ideal, current speeds of
+leader and predecessor.
 """
 
 from __future__ import annotations
@@ -205,9 +208,10 @@ def _simulate_sampled(
     pending = np.zeros(n, dtype=np.int64)
     cooperate = getattr(controllers, "cooperate", None)
     channel = None
-    if cooperate is not None and (config.cooperation is not None or backend == "custom"):
-        channel = Channel(v2v, n, dt, np.random.default_rng([spec.seed, 2]))
     co = config.cooperation
+    if cooperate is not None and (co is not None or backend == "custom"):
+        timeout = math.inf if co is None else co.timeout  # relays forward no older leader state
+        channel = Channel(v2v, n, dt, np.random.default_rng([spec.seed, 2]), timeout)
     relay_distance = channel is not None and co is not None and co.needs_distance
     j = 0
     for k in range(ticks + 1):
@@ -218,7 +222,7 @@ def _simulate_sampled(
         if bidirectional and not ideal:
             rear = np.append(rear_sensor.measure(t, gaps[1:]), np.nan)
         if channel is not None:
-            leader, predecessor = channel.deliver(k, t, v)
+            leader, predecessor = channel.receive(k, t)
             cooperate(leader[0], leader_speed=leader[1], leader_accel=leader[2])
             cooperate(
                 predecessor[0],
@@ -227,8 +231,9 @@ def _simulate_sampled(
                 predecessor_distance=predecessor[3],
             )
         output = controllers.step(t, measured, rear, v[1:])
-        if relay_distance:
-            channel.sent_distance(k, controllers.distance_error)
+        if channel is not None:  # the beacons due now, with the state of this tick
+            values = np.append(0.0, controllers.distance_error) if relay_distance else None
+            channel.broadcast(k, t, v, p, values)
         buf_t[j] = t
         buf_p[j] = p
         buf_v[j] = v

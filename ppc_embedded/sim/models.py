@@ -15,6 +15,7 @@ from typing import Protocol
 import numpy as np
 
 from ppc_embedded.config import ConfigError, PlatoonConfig
+from ppc_embedded.sim.leaders import RoadLeader
 from ppc_embedded.sim.scenario import (
     LeaderSpec,
     SensorSpec,
@@ -117,6 +118,8 @@ def make_leader(spec: LeaderSpec) -> Leader:
         return PaperLeader()
     if spec.profile == "constant":
         return ConstantLeader(spec.speed)
+    if spec.parameters:
+        return RoadLeader(spec.profile, dict(spec.parameters))
     return CsvLeader(spec.path or "")
 
 

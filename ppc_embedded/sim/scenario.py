@@ -6,7 +6,9 @@ simulation:
   seed: 1                  # draws of masses, disturbances and sensor noise
   integrator: sampled      # sampled (ZOH controller at rate_hz, RK4 plant) | accurate
   substeps: 1              # RK4 sub-steps of the plant per control tick (sampled)
-  leader: {profile: paper} # paper | constant (speed: m/s) | csv (path: file of t,v rows)
+  leader: {profile: paper} # paper | constant (speed: m/s) | csv (path: file of t,v rows) |
+                           # a road profile of ppc_embedded.sim.leaders (hard_brake,
+                           # emergency_stop, accelerate, traffic_wave, stop_and_go) + its keys
   initial: {gaps: null, speeds: 0.0}  # followers' gaps and speeds at t = 0; null: desired gaps
   vehicle:                 # dynamic mode: eq. (nonlinear_dynamics), ranges drawn uniformly
     mass: [500, 1500]                 # kg
@@ -53,6 +55,8 @@ from pathlib import Path
 from typing import Any
 
 from ppc_embedded.config import ConfigError, PlatoonConfig
+from ppc_embedded.sim.leaders import PROFILES as ROAD_PROFILES
+from ppc_embedded.sim.leaders import road_leader
 
 __all__ = [
     "LeaderSpec",
@@ -68,9 +72,10 @@ TWO_PI = 2.0 * math.pi
 
 @dataclass(frozen=True)
 class LeaderSpec:
-    profile: str = "paper"  # paper | constant | csv
+    profile: str = "paper"  # paper | constant | csv | a road profile (sim.leaders.PROFILES)
     speed: float = 0.0  # constant
     path: str | None = None  # csv
+    parameters: tuple[tuple[str, float], ...] = ()  # a road profile's, validated
 
 
 @dataclass(frozen=True)
@@ -147,7 +152,7 @@ class SimulationSpec:
 
 
 INTEGRATORS = ("sampled", "accurate")
-PROFILES = ("paper", "constant", "csv")
+PROFILES = ("paper", "constant", "csv", *ROAD_PROFILES)
 _SECTIONS = {
     "duration",
     "seed",
@@ -282,10 +287,19 @@ class _SpecParser:
         if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
             raise self.error("substeps", f"must be an integer >= 1, got {substeps!r}")
 
-        leader = self.mapping("leader", {"profile", "speed", "path"})
+        road = {key for keys in ROAD_PROFILES.values() for key in keys}
+        leader = self.mapping("leader", {"profile", "speed", "path", *road})
         profile = leader.get("profile", "paper")
         if profile not in PROFILES:
             raise self.error("leader.profile", f"must be one of {', '.join(PROFILES)}")
+        if profile in ROAD_PROFILES:
+            values = {k: v for k, v in leader.items() if k != "profile"}
+            try:
+                parameters = road_leader(profile, values).parameters
+            except ValueError as exc:
+                key, reason = exc.args
+                raise self.error(f"leader.{key}", reason) from None
+            road_spec = LeaderSpec(profile=profile, parameters=tuple(sorted(parameters.items())))
         path = leader.get("path")
         if profile == "csv":
             if not isinstance(path, str):
@@ -294,10 +308,14 @@ class _SpecParser:
             if not resolved.is_absolute():
                 resolved = Path(self.config.source).parent / resolved
             path = str(resolved)
-        leader_spec = LeaderSpec(
-            profile=profile,
-            speed=self.number(leader.get("speed", 0.0), "leader.speed"),
-            path=path,
+        leader_spec = (
+            road_spec
+            if profile in ROAD_PROFILES
+            else LeaderSpec(
+                profile=profile,
+                speed=self.number(leader.get("speed", 0.0), "leader.speed"),
+                path=path,
+            )
         )
 
         initial = self.mapping("initial", {"gaps", "speeds"})
