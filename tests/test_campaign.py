@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -18,11 +19,13 @@ from ppc_embedded.config import ConfigError
 from ppc_embedded.controller import Status
 from ppc_embedded.sim.campaign import (
     METRIC_COLUMNS,
+    describe_space,
     load_campaign,
     random_leader_profile,
+    simulate_case,
     simulate_run,
 )
-from ppc_embedded.sim.report import clopper_pearson_upper, summarise
+from ppc_embedded.sim.report import clopper_pearson_upper, runs_needed, summarise
 from tests.conftest import CONFIG
 
 pq = pytest.importorskip("pyarrow.parquet")
@@ -59,10 +62,11 @@ def campaign_file(tmp_path, text=SMALL, name="small.yaml"):
 @pytest.mark.parametrize(
     ("k", "n", "upper"),
     [
-        (0, 1000, 0.003682),  # 1 - 0.025 ** (1 / 1000)
-        (0, 3, 0.7076),
-        (1, 10, 0.4450),  # the tabulated exact interval 0.0025..0.4450
-        (5, 100, 0.1128),  # 0.0164..0.1128
+        (0, 1000, 0.002991),  # 1 - 0.05 ** (1 / 1000): under the 0.3 % target
+        (0, 300, 0.009936),  # under the 1 % target
+        (0, 8, 0.3123),
+        (1, 10, 0.3942),  # the tabulated one-sided 95 % bound
+        (5, 100, 0.1023),
         (10, 10, 1.0),
     ],
 )
@@ -70,11 +74,15 @@ def test_clopper_pearson_upper_bound_matches_known_values(k, n, upper):
     assert clopper_pearson_upper(k, n) == pytest.approx(upper, abs=5e-5)
 
 
-def test_clopper_pearson_zero_violations_closed_form():
+def test_clopper_pearson_zero_violations_closed_form_and_runs_needed():
     for n in (1, 30, 1000):
-        assert clopper_pearson_upper(0, n) == pytest.approx(1 - 0.025 ** (1 / n), rel=1e-9)
+        assert clopper_pearson_upper(0, n) == pytest.approx(1 - 0.05 ** (1 / n), rel=1e-9)
     with pytest.raises(ValueError):
         clopper_pearson_upper(3, 2)
+    assert (runs_needed(0.01), runs_needed(0.003)) == (299, 998)
+    for target in (0.01, 0.003, 0.1):
+        n = runs_needed(target)
+        assert clopper_pearson_upper(0, n) <= target < clopper_pearson_upper(0, n - 1)
 
 
 # --- the campaign file --------------------------------------------------------------------------
@@ -280,8 +288,15 @@ def test_verdict_record_only_on_request_and_states_the_campaign_size(base, tmp_p
     assert not record_path(base).exists()
     code = campaign(base, "--campaign", path, "--out", tmp_path / "b", "--runs", "2", "--verdict")
     record = json.loads(record_path(base).read_text())
-    assert record["evidence"] == "ppc campaign, 2 runs"
-    assert record["ok"] == (code == 0)
+    assert (
+        record["evidence"].startswith("ppc campaign: small.yaml ")
+        and "2 runs" in record["evidence"]
+    )
+    assert code == 1 and record["ok"] is False  # 2 runs never reach the 1 % target
+    assert record["verdict"] in ("NO", "INSUFFICIENT") and record["kind"] == "campaign"
+    (entry,) = record["campaigns"]
+    assert entry["runs"] == 2 and entry["target"] == 0.01 and entry["file"] == "small.yaml"
+    assert entry["space"]["leaders"][0] == {"profile": "paper"} and "N = 10" in entry["summary"]
 
 
 def test_summary_orders_failures_first_and_needs_every_run_clean(tmp_path):
@@ -303,10 +318,44 @@ def test_summary_orders_failures_first_and_needs_every_run_clean(tmp_path):
     assert (s.completed, s.errors, s.violations, s.thin) == (3, [3], [1], [2])
     assert not s.ok
     assert s.upper_95 == pytest.approx(clopper_pearson_upper(1, 3))
-    assert summarise([row(0, 0.5), row(1, 0.4)]).ok
+    assert s.verdict == "NO"
+    clean = summarise([row(0, 0.5), row(1, 0.4)])  # clean, but 2 runs bound it by 0.78 only
+    assert clean.verdict == "INSUFFICIENT" and not clean.ok
+    assert "verdict: not enough runs for the target" in clean.format()
+    assert "299 runs without a violation" in clean.format()
+    assert summarise([row(0, 0.5), row(1, 0.4)], target=0.8).ok
     assert not summarise([]).ok
     paths = plot_margins(rows, ["simulation.seed"], tmp_path)  # NaN margins do not break plots
-    assert [p.name for p in paths] == ["margins.png", "margin_vs_parameters.png"]
+    assert [p.name for p in paths] == ["margins.png"]  # a seed is not a physical parameter
+    for r, leader, delay in zip(rows, ["paper", "stop"] * 2, [0.1, 0.2, 0.3, 0.1], strict=True):
+        r.update({"leader": leader, "simulation.v2v.delay": delay, "min_gap": 3.9})
+    paths = plot_margins(rows, ["simulation.seed", "leader", "simulation.v2v.delay"], tmp_path)
+    assert [p.name for p in paths] == [
+        "margins.png",
+        "margin_vs_parameters.png",
+        "min_gap_vs_parameters.png",
+    ]
+
+
+def test_eight_clean_runs_say_not_enough_runs_and_no_ok_record(base, tmp_path, capsys):
+    """Issue 20: 8 runs without a violation bound the violation probability by 0.312 only, far
+    above the 1 % target: the verdict says so, the exit status is 1, the record is not OK."""
+    from ppc_embedded.verdict import record_path, verify_verdict
+
+    text = "parameters: {platoon.vehicles: 2, simulation.duration: 3.0}"
+    path = campaign_file(tmp_path, text, "eight.yaml")
+    code = campaign(base, "--campaign", path, "--out", tmp_path / "o", "--runs", "8", "--verdict")
+    out = capsys.readouterr().out
+    assert "violation probability <= 0.312" in out and "target 0.01" in out
+    assert "verdict: not enough runs for the target" in out and "verdict: OK" not in out
+    record = json.loads(record_path(base).read_text())
+    assert code == 1 and record["verdict"] == "INSUFFICIENT" and record["ok"] is False
+    verdict = verify_verdict(load_config(base))
+    assert not verdict.ok and "not enough runs" in verdict.message
+    code = campaign(
+        base, "--campaign", path, "--out", tmp_path / "o", "--resume", "--target", "0.5"
+    )
+    assert code == 0 and "verdict: OK" in capsys.readouterr().out
 
 
 def test_ctrl_c_keeps_the_finished_rows_for_resume(base, tmp_path, monkeypatch, capsys):
@@ -358,3 +407,91 @@ def test_without_dask_one_clear_line(base, tmp_path, monkeypatch, capsys):
     assert err[-1] == (
         "ppc campaign: dask.distributed is not installed: pip install 'ppc-embedded[sim]'"
     )
+
+
+# --- certification of the shipped configs --------------------------------------------------------
+def test_every_shipped_config_has_a_certification_that_loads():
+    from ppc_embedded.resources import shipped_configs, shipped_path
+    from ppc_embedded.sim.campaign import certification
+
+    plan = certification()
+    assert sorted(plan) == shipped_configs()
+    assert {n for n, e in plan.items() if e["purpose"] == "research"} == {
+        "paper_pf.yaml",
+        "paper_bd.yaml",
+        "ir_robots.yaml",
+    }
+    for name, entry in plan.items():
+        for file in entry["campaigns"]:
+            campaign = load_campaign(
+                load_config(shipped_path(name)), shipped_path(f"campaigns/{file}")
+            )
+            assert campaign.runs >= 20
+    road = {
+        f: load_campaign(
+            load_config(shipped_path("large_pf_100hz.yaml")), shipped_path(f"campaigns/{f}")
+        )
+        for f in ("road_n150.yaml", "road_n25.yaml")
+    }
+    assert (road["road_n150.yaml"].runs, road["road_n150.yaml"].target) == (300, 0.01)
+    assert (road["road_n25.yaml"].runs, road["road_n25.yaml"].target) == (1000, 0.003)
+    for campaign in road.values():  # the issue's space: 10 Hz, 100-300 ms, 20 % GE bursts of 3
+        p = campaign.parameters
+        assert p["simulation.v2v.rate_hz"].values == (10.0,)
+        assert p["simulation.v2v.delay"].kind == "uniform" and p["simulation.v2v.delay"].values == (
+            0.1,
+            0.3,
+        )
+        assert (p["simulation.v2v.loss"].values, p["simulation.v2v.burst"].values) == (
+            (0.2,),
+            (3.0,),
+        )
+        assert {"emergency_stop", "hard_brake", "accelerate", "traffic_wave", "stop_and_go"} <= {
+            entry["profile"] for entry in campaign.leaders
+        }
+        assert clopper_pearson_upper(0, campaign.runs) <= campaign.target
+
+
+def test_road_leaders_are_drawn_per_run_and_recorded(base, tmp_path):
+    text = """
+runs: 40
+leaders:
+  - {profile: traffic_wave, frequency: {uniform: [0.05, 0.3]}, amplitude: {uniform: [1, 3]}}
+  - {profile: emergency_stop, decel: 6.0}
+"""
+    campaign = load_campaign(load_config(base), campaign_file(tmp_path, text))
+    values = [campaign.case(i).values for i in range(40)]
+    waves = [v for v in values if v["leader"] == "traffic_wave"]
+    stops = [v for v in values if v["leader"] == "emergency_stop"]
+    assert waves and stops and all(v["leader.decel"] == 6.0 for v in stops)
+    assert all(
+        0.05 <= v["leader.frequency"] <= 0.3 and 1 <= v["leader.amplitude"] <= 3 for v in waves
+    )
+    assert len({v["leader.frequency"] for v in waves}) == len(waves)
+    leader = campaign.case(values.index(waves[0])).config().raw["simulation"]["leader"]
+    assert leader == {
+        "profile": "traffic_wave",
+        "frequency": waves[0]["leader.frequency"],
+        "amplitude": waves[0]["leader.amplitude"],
+    }
+    assert "traffic_wave (frequency U[0.05, 0.3], amplitude U[1, 3])" in describe_space(campaign)
+    for bad, message in (
+        ("leaders: [{profile: emergency_stop, to_speed: 3}]", "leaders.0.to_speed: unknown key"),
+        ("leaders: [{profile: traffic_wave, amplitude: {uniform: [30, 40]}}]", "leader.amplitude"),
+        ("target: 1.5", "target: must be in (0, 1)"),
+    ):
+        with pytest.raises(ConfigError, match=re.escape(message)):
+            load_campaign(load_config(base), campaign_file(tmp_path, bad, "bad.yaml"))
+
+
+def test_a_run_records_its_collision_and_physical_parameters(base, tmp_path):
+    text = """
+parameters: {platoon.vehicles: 3, simulation.duration: 50.0}
+leaders: [{profile: emergency_stop}]
+"""
+    case = load_campaign(load_config(base), campaign_file(tmp_path, text)).case(0)
+    row = simulate_case(case)
+    assert row["leader_peak_decel"] == pytest.approx(6.0, abs=0.01)
+    assert row["leader_peak_accel"] == pytest.approx(1.0, abs=0.01)
+    assert 500 <= row["mass_min"] <= row["mass_max"] <= 1500
+    assert row["collision"] == (row["min_gap"] <= 0.2) and 1 <= row["min_gap_vehicle"] <= 3

@@ -40,8 +40,9 @@ PF_100HZ = str(CONFIG / "paper_pf_100hz.yaml")
 
 @pytest.fixture
 def small():
+    """N = 3, V2V every tick (these tests count ticks; the road channel: tests/test_v2v.py)."""
     config = load_config(PF_100HZ).replace(vehicles=3)
-    return config.replace("simulation", initial={}, duration=12.0)
+    return config.replace("simulation", initial={}, duration=12.0, v2v={"rate_hz": None})
 
 
 def _state(law, gaps, speeds):
@@ -201,6 +202,23 @@ def test_v2v_delay_reaches_cooperative_ppc_configs():
         for delay in (None, 0.3)
     ]
     assert rows[0]["E_ss"] != rows[1]["E_ss"]
+
+
+def test_the_road_channel_reaches_every_law_alike():
+    """``--v2v-rate 10 --v2v-loss 0.2 --v2v-burst 3``: the cooperative PPC config and CACC run
+    under the same channel (the row says which), and it is not the every-tick one."""
+    large = str(CONFIG / "large_pf_100hz.yaml")
+    args = _compare_args("--v2v-rate", "10", "--v2v-delay", "0.2", "--v2v-loss", "0.2")
+    args.v2v_burst, args.methods, args.ppc = 3.0, ["cacc"], [large]
+    cases = [c._replace(duration=8.0, rate=100.0) for c in cases_of(args)]
+    assert {c.v2v for c in cases} == {(("rate_hz", 10.0), ("loss", 0.2), ("burst", 3.0))}
+    rows = [run_case(c) for c in cases]
+    assert {r["v2v"] for r in rows} == {"10 Hz; 200 ms; 20% loss (bursts of 3)"}
+    ideal = run_case(cases[0]._replace(v2v=(("rate_hz", None),), v2v_delay=None))
+    assert ideal["v2v"] == "every tick; 0 ms" and ideal["E_ts"] != rows[0]["E_ts"]
+    with pytest.raises(ConfigError, match=r"simulation\.v2v\.burst"):
+        bad = _compare_args("--v2v-loss", "0.5", "--v2v-burst", "0.5")
+        cases_of(bad)
 
 
 def _compare_args(*extra: str):

@@ -11,7 +11,7 @@ from ppc_embedded import ConfigError, Funnel, Status, VehicleController, parse_c
 from ppc_embedded.controller import Cooperation
 from ppc_embedded.law import funnel_term
 from ppc_embedded.sim.batch import BatchController
-from ppc_embedded.sim.v2v import Channel, V2VSpec, v2v_spec
+from ppc_embedded.sim.v2v import V2VSpec, v2v_spec
 from tests.conftest import traced_growth
 
 FRONT = Funnel(desired_gap=4.0, m_lower=3.8, m_upper=3.8, rho_inf=0.2, decay=0.1)
@@ -362,29 +362,7 @@ def test_batch_equals_vehicle_controllers_with_v2v(paper_pf, mode, architecture,
         assert batch.flags.tolist() == [c.flags for c in singles]
 
 
-# --- the simulated channel --------------------------------------------------------------------
-
-
-def test_channel_latency_grows_along_the_string_and_loss_and_outage():
-    dt = 0.01
-    spec = V2VSpec(delay=0.03, hop_delay=0.01, loss=0.0, lost_after=1.0, restored_at=1.5)
-    channel = Channel(spec, 5, dt, np.random.default_rng(0))
-    for k in range(200):
-        t = k * dt
-        speeds = np.full(6, float(k))  # speed = tick number: the delivered speed tells the age
-        leader, predecessor = channel.deliver(k, t, speeds)
-        if 20 <= k < 100:
-            assert predecessor[1].tolist() == [k - 3] * 5
-            assert leader[1].tolist() == [k - 3, k - 4, k - 5, k - 6, k - 7]
-            np.testing.assert_allclose(leader[0], (k - np.array([3, 4, 5, 6, 7])) * dt)
-            np.testing.assert_allclose(leader[2], 1.0 / dt)  # d(speed)/dt of the sender
-        if 100 <= k < 150:
-            assert np.isnan(leader[1]).all() and np.isnan(predecessor[1]).all()
-        if k >= 160:
-            assert not np.isnan(leader[1]).any()
-    lossy = Channel(V2VSpec(loss=0.2), 100, dt, np.random.default_rng(0))
-    got = [np.isnan(lossy.deliver(k, k * dt, np.zeros(101))[1][1]).mean() for k in range(1, 200)]
-    assert 0.15 < np.mean(got) < 0.25
+# --- the simulated channel (its statistics: tests/test_v2v.py) -------------------------------
 
 
 @pytest.mark.parametrize(
@@ -394,7 +372,7 @@ def test_channel_latency_grows_along_the_string_and_loss_and_outage():
         ({"loss": 1.0}, "loss"),
         ({"loss": "some"}, "loss"),
         ({"lost_after": 30, "restored_at": 20}, "restored_at"),
-        ({"jitter": 0.1}, "jitter"),
+        ({"jiter": 0.1}, "jiter"),
     ],
 )
 def test_v2v_spec_errors(paper_pf, values, key):
@@ -419,7 +397,7 @@ def test_simulation_with_v2v_outage_flags_degrades_and_recovers(paper_pf):
         leader_speed=1.0,
         timeout=0.2,
     )
-    v2v = V2VSpec(delay=0.05, lost_after=2.0, restored_at=4.0)
+    v2v = V2VSpec(rate_hz=None, delay=0.05, lost_after=2.0, restored_at=4.0)  # every tick
     result = simulate(config, backend="batch", v2v=v2v, record_hz=100)
     lost = (result.flags & int(LOST)) != 0
     t = result.t

@@ -11,7 +11,6 @@ import pytest
 from ppc_embedded import ConfigError, Funnel, Status, VehicleController, load_config, parse_config
 from ppc_embedded.controller import ODOMETRY_TICKS, Cooperation
 from ppc_embedded.sim.engine import simulate
-from ppc_embedded.sim.v2v import Channel, V2VSpec
 from tests.conftest import CONFIG, traced_growth
 
 FRONT = Funnel(desired_gap=4.0, m_lower=3.8, m_upper=3.8, rho_inf=0.2, decay=0.1)
@@ -143,15 +142,6 @@ def test_config_errors(change, reason):
 def test_accurate_integrator_is_refused():
     with pytest.raises(ConfigError, match=r"simulation\.integrator: accurate cannot relay"):
         simulate(relay_config(3, integrator="accurate", duration=1.0))
-
-
-def test_channel_delivers_the_predecessors_distance_error_with_its_state():
-    channel = Channel(V2VSpec(delay=0.03), 4, 0.01, np.random.default_rng(0))
-    for k in range(20):
-        _, predecessor = channel.deliver(k, 0.01 * k, np.zeros(5))
-        if k >= 3:  # sent at tick k - 3; the leader's (column 0) is always 0
-            assert predecessor[3].tolist() == [0.0] + [k - 3 + 0.1 * i for i in (1, 2, 3)]
-        channel.sent_distance(k, np.array([k + 0.1 * i for i in (1, 2, 3, 4)]))
 
 
 @pytest.mark.parametrize(

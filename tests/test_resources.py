@@ -78,8 +78,8 @@ def test_copy_never_overwrites_and_names_unknown_configs(tmp_path):
 
 def test_ppc_config_list_and_copy(tmp_path, capsys):
     assert main(["config", "list"]) == 0
-    lines = capsys.readouterr().out.splitlines()
-    assert len(lines) == len(shipped_configs())
+    lines = [line for line in capsys.readouterr().out.splitlines() if not line.startswith(" ")]
+    assert len(lines) == len(shipped_configs())  # then one indented line per campaign
     robots = next(line for line in lines if line.startswith("ir_robots_50hz.yaml"))
     assert "50 Hz" in robots and " OK " in robots
     assert " NO " in next(line for line in lines if line.startswith("ir_robots.yaml"))
@@ -92,3 +92,28 @@ def test_ppc_version(capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["--version"])
     assert exit_.value.code == 0 and capsys.readouterr().out.strip() == f"ppc {__version__}"
+
+
+def test_config_list_shows_the_certifying_campaigns_and_research(tmp_path, monkeypatch):
+    """A campaign record's scenario space is shown under its config; research is marked."""
+    from ppc_embedded import resources
+    from ppc_embedded.verdict import write_verdict
+
+    for name in ("a.yaml", "b.yaml"):
+        copy_config("ir_robots_50hz", tmp_path / name)
+    monkeypatch.setattr(resources, "shipped_path", lambda name: tmp_path / name)
+    for name, purpose in (("a.yaml", "vehicle"), ("b.yaml", "research")):
+        write_verdict(
+            load_config(tmp_path / name),
+            ok=True,
+            rate_hz=50.0,
+            margins=[],
+            seeds=[],
+            evidence="ppc campaign: robots.yaml 300 runs",
+            kind="campaign",
+            purpose=purpose,
+            campaigns=[{"summary": "robots.yaml: OK, 300 runs, ...; N = 4, v2v.rate_hz 10.0"}],
+        )
+    a, b = (resources.describe(n).splitlines() for n in ("a.yaml", "b.yaml"))
+    assert " OK  campaign " in a[0] and a[1].strip().startswith("robots.yaml: OK, 300 runs")
+    assert " NO  research " in b[0] and "research config" in b[0]

@@ -1,4 +1,5 @@
-"""Verdict records: written by `ppc check`, verified by a node at start-up (pure Python)."""
+"""Verdict records: written by `ppc campaign` (certificates) and `ppc check` (quick checks),
+verified by a node at start-up (pure Python)."""
 
 from __future__ import annotations
 
@@ -98,3 +99,73 @@ def test_every_shipped_config_carries_a_current_record(path):
     assert record["digest"] == config_digest(load_config(path))
     verdict = verify_verdict(load_config(path))
     assert verdict.ok == record["ok"], verdict.message
+
+
+def campaign_record(config, verdict="OK", purpose="vehicle"):
+    entry = {"file": "c.yaml", "runs": 300, "verdict": verdict, "summary": "c.yaml: ..."}
+    return write_verdict(
+        config,
+        ok=verdict == "OK",
+        verdict=verdict,
+        rate_hz=config.rate_hz,
+        margins=[0.3],
+        seeds=[],
+        evidence=f"ppc campaign: c.yaml {verdict}",
+        kind="campaign",
+        purpose=purpose,
+        campaigns=[entry],
+    )
+
+
+def test_a_quick_check_never_replaces_the_campaign_certificate(robots_copy):
+    from ppc_embedded.verdict import CertificateKept
+
+    config = load_config(robots_copy)
+    campaign_record(config, "NO")
+    with pytest.raises(CertificateKept, match="campaign certificate"):
+        write_ok(config)  # `ppc check`'s three seeds would have said OK
+    assert "NO" in verify_verdict(config).message
+    robots_copy.write_text(robots_copy.read_text().replace("output: 0.5", "output: 0.4"))
+    changed = load_config(robots_copy)  # another config: its check replaces the stale record
+    assert changed.raw != config.raw
+    write_ok(changed)
+    assert verify_verdict(changed).ok
+
+
+def test_campaign_records_say_ok_no_or_not_enough_runs(robots_copy):
+    config = load_config(robots_copy)
+    campaign_record(config, "OK")
+    verdict = verify_verdict(config, require_campaign=True)
+    assert verdict.ok and "ppc campaign" in verdict.message
+    campaign_record(config, "INSUFFICIENT")
+    verdict = verify_verdict(config)
+    assert not verdict.ok and "not enough runs" in verdict.message
+    record = json.loads(record_path(robots_copy).read_text())
+    assert (record["format"], record["kind"], record["ok"]) == (2, "campaign", False)
+    assert record["campaigns"][0]["runs"] == 300
+
+
+def test_a_research_config_is_refused_whatever_its_verdict(robots_copy):
+    config = load_config(robots_copy)
+    campaign_record(config, "OK", purpose="research")
+    verdict = verify_verdict(config)
+    assert not verdict.ok and "research config" in verdict.message
+
+
+def test_a_check_record_passes_but_says_it_is_no_certificate(robots_copy):
+    config = load_config(robots_copy)
+    write_ok(config)
+    verdict = verify_verdict(config)
+    assert verdict.ok and "no campaign certificate" in verdict.message
+    assert not verify_verdict(config, require_campaign=True).ok
+    record = json.loads(record_path(robots_copy).read_text())
+    del record["kind"], record["purpose"], record["verdict"]  # a format-1 record
+    record_path(robots_copy).write_text(json.dumps({**record, "format": 1}))
+    assert verify_verdict(config).ok
+
+
+def test_bad_record_fields_are_refused_at_writing(robots_copy):
+    config = load_config(robots_copy)
+    for bad in ({"kind": "seeds"}, {"purpose": "demo"}, {"verdict": "MAYBE"}):
+        with pytest.raises(ValueError):
+            write_verdict(config, ok=True, rate_hz=50, margins=[], seeds=[], evidence="x", **bad)

@@ -45,7 +45,8 @@ from ppc_embedded.sim.baseline import (
 )
 from ppc_embedded.sim.engine import simulate
 from ppc_embedded.sim.metrics import Tracker
-from ppc_embedded.sim.v2v import v2v_spec
+from ppc_embedded.sim.v2v import KEYS as V2V_KEYS
+from ppc_embedded.sim.v2v import add_v2v_arguments, v2v_from_args, v2v_spec
 
 __all__ = [
     "Case",
@@ -78,6 +79,7 @@ class Case(NamedTuple):
     v2v_delay: float | None = None  # s (at least one tick); None: the config's simulation.v2v
     model_error: float = 0.15  # the baselines' feedback-linearisation model error
     law_gains: tuple[tuple[str, float], ...] = ()  # a baseline's gains (keyword, value); () Plexe's
+    v2v: tuple[tuple[str, float | None], ...] = ()  # simulation.v2v keys set for every law
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -108,11 +110,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="CONFIG",
         help="PPC configs compared as they are (gains, funnels), re-sized to each N",
     )
-    parser.add_argument(
-        "--v2v-delay",
-        type=float,
-        help="V2V delay of CACC, Ploeg and cooperative PPC configs [s] (min 1 tick; default: "
-        "each config's simulation.v2v)",
+    add_v2v_arguments(
+        parser.add_argument_group(
+            "V2V channel of CACC, Ploeg and the cooperative PPC configs (on top of each "
+            "config's simulation.v2v; sim.v2v)"
+        )
     )
     parser.add_argument(
         "--model-error",
@@ -208,6 +210,9 @@ def case_config(case: Case) -> PlatoonConfig:
         scenario = given.replace("simulation", **{**world, "seed": case.seed, "initial": {}})
     if case.u_max is not None:
         scenario = scenario.replace("limits", output=case.u_max)
+    if case.v2v:  # the same channel for every law: PPC's engine and the baselines' inbox
+        given = dict((scenario.raw.get("simulation") or {}).get("v2v") or {})
+        scenario = scenario.replace("simulation", v2v={**given, **dict(case.v2v)})
     return scenario
 
 
@@ -271,6 +276,9 @@ def run_case(case: tuple) -> dict:
     return {
         "method": method,
         "law": law.name if law is not None else method,
+        "v2v": dataclasses.replace(
+            v2v_spec(config), **({} if case.v2v_delay is None else {"delay": case.v2v_delay})
+        ).summary,
         "architecture": case.architecture if law is None else "pf",
         "judged_by_funnel": law is None or funnel is not None,
         "N": case.n,
@@ -320,6 +328,14 @@ def cases_of(args: argparse.Namespace) -> list[Case]:
     methods += [(f"ppc:{path}", load_config(path).architecture) for path in args.ppc]
     common = (args.rate, args.duration, args.t_s, args.seed, None, args.u_max, args.v2v_delay)
     common += (args.model_error,)
+    given = {k: getattr(args, f"v2v_{k}", None) for k in V2V_KEYS if k != "delay"}
+    if any(v is not None for v in given.values()):  # validated once, here, like the YAML
+        v2v_from_args(load_config(args.config), args)
+    v2v = tuple(
+        (k, None if (v == 0 and k in ("rate_hz", "burst", "range")) else v)
+        for k, v in given.items()
+        if v is not None
+    )
     rows = {**PLEXE_GAINS, **{law.name: law.default_gains for law in laws.values() if law}}
     gains = gain_set(args.baseline_gains, rows)
     return [
@@ -330,6 +346,7 @@ def cases_of(args: argparse.Namespace) -> list[Case]:
             n,
             *common,
             tuple(gains.get(_row_name(method, arch), {}).items()),
+            v2v,
         )
         for (method, arch), n in itertools.product(methods, args.vehicles)
     ]
@@ -395,6 +412,7 @@ def format_table(rows: list[dict], args: argparse.Namespace) -> str:
         + f", baselines' model error {100 * args.model_error:g}%"
         + f", baseline gains {args.baseline_gains}"
         + "; E_ts, E_ss: eqs. metric, metric2; amp: max_i ||e_i|| / ||e_1|| after t_s",
+        "V2V: " + "; ".join(sorted({r["v2v"] for r in rows})),
         f"{'law':30s} {'N':>4s} {'E_ts':>9s} {'E_ss':>9s} {'amp_inf':>8s} {'amp_l2':>8s} "
         f"{'peak|u| kN':>10s} {'min gap':>8s} {'max gap':>8s}  verdict",
     ]

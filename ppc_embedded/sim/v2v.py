@@ -122,7 +122,8 @@ class V2VSpec:
 
     @property
     def summary(self) -> str:
-        """One line: ``10 Hz, 200 ms (+ 0-50 ms), 20% loss (bursts of 3), ...``."""
+        """One line: ``10 Hz; 200 ms + 0-50 ms; 20% loss (bursts of 3); ...`` (no commas: it
+        goes into CSV cells)."""
         parts = ["every tick" if self.rate_hz is None else f"{self.rate_hz:g} Hz"]
         latency = f"{1000 * self.delay:g} ms"
         if self.jitter:
@@ -139,7 +140,7 @@ class V2VSpec:
                 parts.append(f"{1000 * self.hop_delay:g} ms per relay hop")
         if math.isfinite(self.lost_after):
             parts.append(f"lost {self.lost_after:g}-{self.restored_at:g} s")
-        return ", ".join(parts)
+        return "; ".join(parts)
 
 
 KEYS = tuple(f.name for f in fields(V2VSpec))
@@ -280,6 +281,8 @@ class Radio:
 
     def link(self, sender: int, receiver: int, t: float) -> float | None:
         """When the message ``sender`` sends at ``t`` reaches ``receiver``; None if lost."""
+        if not (0 <= sender <= self.vehicles and 0 <= receiver <= self.vehicles):
+            raise ValueError(f"vehicles are 0..{self.vehicles}, got {sender} -> {receiver}")
         arrival = float(self.transmit([sender], [receiver], t)[0])
         return None if math.isnan(arrival) else arrival
 
