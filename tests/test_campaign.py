@@ -495,3 +495,39 @@ leaders: [{profile: emergency_stop}]
     assert row["leader_peak_accel"] == pytest.approx(1.0, abs=0.01)
     assert 500 <= row["mass_min"] <= row["mass_max"] <= 1500
     assert row["collision"] == (row["min_gap"] <= 0.2) and 1 <= row["min_gap_vehicle"] <= 3
+
+
+def test_certify_runs_each_configs_campaigns_and_writes_one_record(tmp_path, monkeypatch, capsys):
+    """``ppc campaign --certify``: every campaign of the manifest for that config, one record
+    from all of them (here: one campaign OK at its lax target, one with too few runs: the record
+    says INSUFFICIENT), the scenario spaces in it, ``ppc config list`` showing both."""
+    from ppc_embedded import resources
+    from ppc_embedded.verdict import record_path
+
+    shipped = tmp_path / "shipped"
+    (shipped / "campaigns").mkdir(parents=True)
+    config = load_config(CONFIG / "paper_pf_100hz.yaml").replace(vehicles=2)
+    (shipped / "a.yaml").write_text(json.dumps(dict(config.raw)))
+    small = "parameters: {simulation.duration: 2.0}\nleaders: [{profile: constant, speed: 0}]\n"
+    (shipped / "campaigns" / "lax.yaml").write_text("runs: 2\ntarget: 0.9\n" + small)
+    (shipped / "campaigns" / "strict.yaml").write_text("runs: 2\n" + small)
+    manifest = "a.yaml: {purpose: vehicle, campaigns: [lax.yaml, strict.yaml]}\n"
+    (shipped / "campaigns" / "certify.yaml").write_text(manifest)
+    monkeypatch.setattr(resources, "shipped_path", lambda name: shipped / name)
+    args = ["campaign", "--certify", "--workers", "1", "--no-progress", "--out", tmp_path / "o"]
+    assert main([str(a) for a in args]) == 1
+    out = capsys.readouterr().out
+    assert "a.yaml: INSUFFICIENT (vehicle)" in out
+    record = json.loads(record_path(shipped / "a.yaml").read_text())
+    assert [c["file"] for c in record["campaigns"]] == ["lax.yaml", "strict.yaml"]
+    assert [c["verdict"] for c in record["campaigns"]] == ["OK", "INSUFFICIENT"]
+    assert record["verdict"] == "INSUFFICIENT" and record["kind"] == "campaign"
+    assert (tmp_path / "o" / "a" / "strict" / "report.md").exists()
+    listed = resources.describe("a.yaml").splitlines()
+    assert len(listed) == 3 and listed[1].strip().startswith("lax.yaml: OK, 2 runs")
+    assert main(["campaign", "--certify", "--target", "0.5"]) == 2  # the manifest's targets
+    (shipped / "campaigns" / "certify.yaml").write_text("{}")
+    with pytest.raises(ConfigError, match=r"no certification for a\.yaml"):
+        from ppc_embedded.sim.campaign import certification
+
+        certification()

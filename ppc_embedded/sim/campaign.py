@@ -964,6 +964,11 @@ def certify(args: argparse.Namespace) -> int:
     then its record from all of them (OK only if each is OK); exit 0 when all are OK."""
     from ppc_embedded.resources import shipped_path
 
+    if args.target is not None or args.config is not None or args.campaign is not None:
+        raise ConfigError(
+            "--certify runs the campaigns and targets campaigns/certify.yaml names: no CONFIG, "
+            "--campaign or --target with it"
+        )
     names = [n if n.endswith(".yaml") else f"{n}.yaml" for n in args.certify]
     plan = certification(names)
     verdicts = {}

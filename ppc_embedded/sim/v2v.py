@@ -158,9 +158,7 @@ def _problems(spec: V2VSpec) -> list[tuple[str, str]]:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             problems.append((key, f"must be a number, got {value!r}"))
             continue
-        if key in _NEVER and value == math.inf:
-            continue
-        if key == "range" and value == math.inf:
+        if value == math.inf and (key in _NEVER or key == "range"):  # the YAML's null
             continue
         if not math.isfinite(value):
             problems.append((key, f"must be finite, got {value!r}"))
@@ -177,14 +175,12 @@ def _problems(spec: V2VSpec) -> list[tuple[str, str]]:
             problems.append(("burst", f"must be >= 1 message, got {spec.burst:g}"))
         elif spec.loss and spec.loss / (spec.burst * (1.0 - spec.loss)) > 1.0:
             low = spec.loss / (1.0 - spec.loss)
-            problems.append(
-                (
-                    "burst",
-                    f"must be >= loss / (1 - loss) = {low:.4g} for a {spec.loss:g} loss "
-                    f"(else the good state would lose more than every message), got "
-                    f"{spec.burst:g}",
-                )
+            reason = (
+                f"must be >= loss / (1 - loss) = {low:.4g}, got {spec.burst:g} (a {spec.loss:g} "
+                "loss needs bursts that long on average: between two bursts at least one "
+                "message gets through)"
             )
+            problems.append(("burst", reason))
     if spec.restored_at < spec.lost_after:
         problems.append(("restored_at", f"must be >= lost_after = {spec.lost_after:g}"))
     return problems
