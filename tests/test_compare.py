@@ -26,6 +26,7 @@ from ppc_embedded.sim.baseline import (
 from ppc_embedded.sim.compare import (
     Case,
     _metrics_with_headway,
+    case_config,
     cases_of,
     comparison_config,
     run_case,
@@ -219,6 +220,9 @@ def test_the_road_channel_reaches_every_law_alike():
     with pytest.raises(ConfigError, match=r"simulation\.v2v\.burst"):
         bad = _compare_args("--v2v-loss", "0.5", "--v2v-burst", "0.5")
         cases_of(bad)
+    stop = _compare_args("--leader", "emergency_stop", "--ppc", large)
+    for case in cases_of(stop):  # every law, the given configs too, behind the same leader
+        assert case_config(case).raw["simulation"]["leader"] == {"profile": "emergency_stop"}
 
 
 def _compare_args(*extra: str):

@@ -44,6 +44,7 @@ from ppc_embedded.sim.baseline import (
     gain_set,
 )
 from ppc_embedded.sim.engine import simulate
+from ppc_embedded.sim.leaders import PROFILES as ROAD_PROFILES
 from ppc_embedded.sim.metrics import Tracker
 from ppc_embedded.sim.v2v import KEYS as V2V_KEYS
 from ppc_embedded.sim.v2v import add_v2v_arguments, v2v_from_args, v2v_spec
@@ -80,6 +81,7 @@ class Case(NamedTuple):
     model_error: float = 0.15  # the baselines' feedback-linearisation model error
     law_gains: tuple[tuple[str, float], ...] = ()  # a baseline's gains (keyword, value); () Plexe's
     v2v: tuple[tuple[str, float | None], ...] = ()  # simulation.v2v keys set for every law
+    leader: str | None = None  # simulation.leader.profile for every law; None: the config's
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -94,6 +96,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=120.0, help="T [s]")
     parser.add_argument("--t-s", type=float, default=10.0, help="transient period t_s [s]")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument(
+        "--leader",
+        choices=("paper", *ROAD_PROFILES),
+        help="the leader profile of every run, with its defaults (sim.leaders; default: the "
+        "config's simulation.leader)",
+    )
     parser.add_argument("--u-max", type=float, help="input bound abs(u) <= U for every law [N]")
     parser.add_argument(
         "--methods",
@@ -210,6 +218,8 @@ def case_config(case: Case) -> PlatoonConfig:
         scenario = given.replace("simulation", **{**world, "seed": case.seed, "initial": {}})
     if case.u_max is not None:
         scenario = scenario.replace("limits", output=case.u_max)
+    if case.leader is not None:
+        scenario = scenario.replace("simulation", leader={"profile": case.leader})
     if case.v2v:  # the same channel for every law: PPC's engine and the baselines' inbox
         given = dict((scenario.raw.get("simulation") or {}).get("v2v") or {})
         scenario = scenario.replace("simulation", v2v={**given, **dict(case.v2v)})
@@ -347,6 +357,7 @@ def cases_of(args: argparse.Namespace) -> list[Case]:
             *common,
             tuple(gains.get(_row_name(method, arch), {}).items()),
             v2v,
+            args.leader,
         )
         for (method, arch), n in itertools.product(methods, args.vehicles)
     ]
