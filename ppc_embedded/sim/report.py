@@ -219,16 +219,19 @@ def plot_margins(
         fig, axes = plt.subplots(
             rows_n, cols, figsize=(4.5 * cols, 3.4 * rows_n), constrained_layout=True, squeeze=False
         )
+        deep = metric == "margin" and bool(np.nanmin(y, initial=0.0) < -1.0)
+        shown = np.maximum(y, -1.0) if deep else y  # far outside: drawn at -1 (a triangle)
+        clipped = y < -1.0 if deep else np.zeros(len(y), dtype=bool)
         for ax, (name, x, labels) in zip(axes.flat, panels, strict=False):
             if labels is not None:
                 ax.set_xticks(range(len(labels)), labels, rotation=20, fontsize=7)
-            ax.scatter(x[~failed], y[~failed], s=8, color="tab:blue", label="held")
-            ax.scatter(x[failed], y[failed], s=14, color="tab:red", marker="x", label="failed")
+            ax.scatter(x[~failed], shown[~failed], s=8, color="tab:blue", label="held")
+            lost = failed & ~clipped
+            ax.scatter(x[lost], shown[lost], s=14, color="tab:red", marker="x", label="failed")
+            ax.scatter(x[clipped], shown[clipped], s=16, color="tab:red", marker="v")
             if line is not None:
                 ax.axhline(line, color="k", lw=0.8)
-            if metric == "margin" and np.nanmin(y, initial=0.0) < -1.0:
-                ax.set_yscale("symlog", linthresh=1.0)
-            ax.set(xlabel=name, ylabel=label)
+            ax.set(xlabel=name, ylabel=label + (" (< -1 at -1)" if deep else ""))
             ax.grid(alpha=0.3)
         for ax in list(axes.flat)[len(panels) :]:
             ax.set_visible(False)
