@@ -120,8 +120,11 @@ def test_mavlink_node_refuses_a_config_that_fails_the_check(tmp_path, caplog):
     assert code == 3 and "refusing to start" in caplog.text and "verdict" in caplog.text
 
 
-def test_tuned_configs_pass_the_startup_check():
+def test_the_startup_check_follows_the_shipped_certificates():
+    """ir_robots_50hz.yaml's campaign certified it; paper_pf_100hz.yaml's lost its funnels in
+    every run (issue 20: `ppc check`'s three seeds had said OK): the first starts, the second
+    is refused."""
     from bridges.runtime import startup_check
 
-    for name in ("paper_pf_100hz.yaml", "ir_robots_50hz.yaml"):
-        assert startup_check(load_config(CONFIG / name))
+    assert startup_check(load_config(CONFIG / "ir_robots_50hz.yaml"))
+    assert not startup_check(load_config(CONFIG / "paper_pf_100hz.yaml"))

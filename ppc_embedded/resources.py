@@ -98,7 +98,8 @@ def describe(name: str) -> str:
     config = load_config(path)
     verdict = verify_verdict(config)
     record = read_record(record_path(path)) or {}
-    kind = "research" if record.get("purpose") == "research" else record.get("kind", "-")
+    kind = "research" if record.get("purpose") == "research" else record.get("kind", "check")
+    kind = kind if record else "-"
     state = "OK  " if verdict.ok else "NO  "
     lines = [f"{name:26s} {config.rate_hz:7g} Hz  {state}{kind:9s} {verdict.message}"]
     for campaign in record.get("campaigns") or []:

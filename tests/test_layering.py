@@ -69,7 +69,7 @@ def run_without(blocked: set[str], argv: list[str]) -> subprocess.CompletedProce
 
 
 SIM = {"numpy", "scipy", "matplotlib", "dask", "distributed", "pyarrow"}
-CAN_NODE = ["node", "can", "--config", "config/paper_pf_100hz.yaml", "--vehicle", "1"]
+CAN_NODE = ["node", "can", "--config", "config/ir_robots_50hz.yaml", "--vehicle", "1"]
 CAN_NODE += ["--interface", "virtual", "--channel", "ppc-layering", "--duration", "0.3"]
 
 
@@ -77,7 +77,7 @@ def test_a_can_node_starts_with_only_the_can_extra():
     """What `pip install ppc-embedded[can]` gives: no numpy, no simulator, no pymavlink."""
     result = run_without(SIM | {"pymavlink"}, CAN_NODE)
     assert result.returncode == 0, result.stderr
-    assert "verdict.json: OK at 100 Hz" in result.stderr and "stopped after" in result.stderr
+    assert "verdict.json: OK at 50 Hz" in result.stderr and "stopped after" in result.stderr
 
 
 def test_a_mavlink_node_starts_with_only_the_mavlink_extra():

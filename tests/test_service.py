@@ -21,7 +21,20 @@ from ppc_embedded import load_config
 from ppc_embedded.cli import main
 from tests.conftest import CONFIG, ROOT
 
-CONFIG_OK = CONFIG / "paper_pf_100hz.yaml"  # carries an OK verdict record at 100 Hz
+CONFIG_OK = CONFIG / "paper_pf_100hz.yaml"  # a dynamic config at 100 Hz
+
+
+@pytest.fixture
+def startable(tmp_path):
+    """A copy of CONFIG_OK with an OK quick-check record, so that a node passes its start-up
+    gate (the shipped one's campaign certificate says NO, issue 20)."""
+    from ppc_embedded.verdict import write_verdict
+
+    path = tmp_path / "node.yaml"
+    shutil.copy(CONFIG_OK, path)
+    config = load_config(path)
+    write_verdict(config, ok=True, rate_hz=config.rate_hz, margins=[], seeds=[], evidence="test")
+    return path
 
 
 @pytest.fixture
@@ -196,11 +209,13 @@ def assert_stops_cleanly(process: subprocess.Popen, sock: socket.socket) -> None
     assert process.wait(20.0) == 0
 
 
-def test_a_real_node_process_notifies_ready_pings_stops_pinging_when_stalled(notify_socket):
+def test_a_real_node_process_notifies_ready_pings_stops_pinging_when_stalled(
+    notify_socket, startable
+):
     sock, path = notify_socket
     env = {**os.environ, "NOTIFY_SOCKET": path, "WATCHDOG_USEC": "200000"}
     env.pop("WATCHDOG_PID", None)
-    command = [sys.executable, "-m", "ppc_embedded.cli", "node", "can", "--config", str(CONFIG_OK)]
+    command = [sys.executable, "-m", "ppc_embedded.cli", "node", "can", "--config", str(startable)]
     command += ["--vehicle", "1", "--interface", "virtual", "--channel", "ppc-notify"]
     process = subprocess.Popen(command, cwd=ROOT, env=env, stderr=subprocess.PIPE, text=True)
     try:
