@@ -41,7 +41,8 @@ PF_100HZ = str(CONFIG / "paper_pf_100hz.yaml")
 
 @pytest.fixture
 def small():
-    """N = 3, V2V every tick (these tests count ticks; the road channel: tests/test_v2v_channel.py)."""
+    """N = 3, V2V every tick (these tests count ticks; the road channel:
+    tests/test_v2v_channel.py)."""
     config = load_config(PF_100HZ).replace(vehicles=3)
     return config.replace("simulation", initial={}, duration=12.0, v2v={"rate_hz": None})
 

@@ -362,7 +362,7 @@ def test_batch_equals_vehicle_controllers_with_v2v(paper_pf, mode, architecture,
         assert batch.flags.tolist() == [c.flags for c in singles]
 
 
-# --- the simulated channel (its statistics: tests/test_v2v_channel.py) -------------------------------
+# --- the simulated channel (its statistics: tests/test_v2v_channel.py) -----------------------
 
 
 @pytest.mark.parametrize(
