@@ -134,6 +134,7 @@ class Cooperation:
     range_rate_filter: float = 0.05
     fallback_filter: float = 1.0
     max_accel: float = 20.0
+    blend_time: float = 0.0
     leader_distance_weight: float = 0.0
     max_distance_error: float = 1.0
 
@@ -159,7 +160,7 @@ class Cooperation:
             f"recovery_time must be finite and >= 0, got {self.recovery_time!r}",
         )
         require(self.fallback in FALLBACKS, f"fallback must be one of {FALLBACKS}")
-        for name in ("range_rate_filter", "fallback_filter"):
+        for name in ("range_rate_filter", "fallback_filter", "blend_time"):
             value = getattr(self, name)
             require(
                 math.isfinite(value) and value >= 0.0,
@@ -197,3 +198,24 @@ class Cooperation:
     @property
     def leader_distance(self) -> float:
         return self.leader_distance_weight
+
+
+# TRANSITIONAL (removed before the merge of issue 19): the old keyword names, for code on branches
+_RENAMED = {
+    "leader_speed": "leader_speed_weight",
+    "predecessor_speed": "predecessor_speed_weight",
+    "leader_accel": "leader_accel_gain",
+    "predecessor_accel": "predecessor_accel_gain",
+    "leader_distance": "leader_distance_weight",
+}
+_generated_init = Cooperation.__init__
+
+
+def _init_with_old_names(self, *args, **kwargs):
+    for old, new in _RENAMED.items():
+        if old in kwargs:
+            kwargs[new] = kwargs.pop(old)
+    _generated_init(self, *args, **kwargs)
+
+
+Cooperation.__init__ = _init_with_old_names  # type: ignore[method-assign]

@@ -313,6 +313,20 @@ COOPERATIONS = {
         range_rate_filter=0.02,
         fallback_filter=0.1,
     ),
+    "hold-relay-blend": Cooperation(
+        leader_speed_weight=1.0,
+        leader_accel_gain=500.0,
+        timeout=0.05,
+        leader_distance_weight=1.0,
+        blend_time=0.3,
+    ),
+    "range_rate-blend": Cooperation(
+        leader_speed_weight=0.5,
+        predecessor_speed_weight=0.5,
+        timeout=0.05,
+        fallback="range_rate",
+        blend_time=0.2,
+    ),
     "range_rate-relay": Cooperation(
         leader_speed_weight=1.0, timeout=0.05, fallback="range_rate", leader_distance_weight=1.0
     ),
@@ -370,7 +384,7 @@ def test_v2v_estimate_equals_its_twin(name, steps):
         if co.fallback == "hold":  # the degraded mode inside the hold strategy
             assert [s.degraded for s in scalars] == list(twin.degraded)
             assert [s.switch for s in scalars] == list(twin.switch)
-        attributes = ("v_ff", "a_ff", "distance", "distance_term", "funnel_error")
+        attributes = ("v_ff", "a_ff", "distance", "distance_term", "funnel_error", "v_ff_offset")
         for attribute in (*attributes, "received_accel_ff"):
             close([getattr(s, attribute) for s in scalars], getattr(twin, attribute))
         for attribute in ("leader_stamp", "predecessor_stamp", "distance_stamp"):

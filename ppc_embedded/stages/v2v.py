@@ -150,6 +150,12 @@ class V2VEstimate:
         "rejected",
         # this tick's estimate
         "predecessor_estimate",
+        "blend_time",
+        "updated",
+        "was_fresh",
+        "raw_v_ff",
+        "v_ff_slope",
+        "v_ff_offset",
         "v_ff",
         "a_ff",
         "distance",
@@ -183,6 +189,7 @@ class V2VEstimate:
         self.relays = co.needs_distance
         self.distance_weight = co.leader_distance_weight
         self.distance_limit = co.max_distance_error
+        self.blend_time = co.blend_time
         self.odometer_times = [-_INF] * ODOMETRY_TICKS
         self.odometer_readings = [0.0] * ODOMETRY_TICKS
         self.reset()
@@ -195,6 +202,8 @@ class V2VEstimate:
         self.received_accel_ff = 0.0
         self.rejected = 0
         self.predecessor_estimate = 0.0
+        self.updated = self.was_fresh = False
+        self.raw_v_ff = self.v_ff_slope = self.v_ff_offset = 0.0
         self.v_ff = self.a_ff = self.distance = self.distance_term = self.funnel_error = 0.0
         self.distance_error = math.nan  # what to broadcast: NaN until an update computes it
         self.degraded = False
@@ -252,7 +261,7 @@ class V2VEstimate:
                         leader_accel if -max_accel <= leader_accel <= max_accel else 0.0
                     )
                     self.leader_stamp = stamp
-                    stored = True
+                    stored = self.updated = True
             if predecessor_speed == predecessor_speed:
                 given = True
                 if (
@@ -265,7 +274,7 @@ class V2VEstimate:
                         predecessor_accel if -max_accel <= predecessor_accel <= max_accel else 0.0
                     )
                     self.predecessor_stamp = stamp
-                    stored = True
+                    stored = self.updated = True
             if predecessor_distance == predecessor_distance:
                 given = True
                 if usable and stamp >= self.distance_stamp and -_INF < predecessor_distance < _INF:
@@ -389,7 +398,8 @@ class V2VEstimate:
             # degraded: the gap alone, until the nominal funnels re-engage
             self.funnel_error = gap_error if self.degraded else gap_error + self.distance_term
             if flags:
-                self.a_ff = 0.0  # v_ff holds its last value
+                self.a_ff = self.v_ff_offset = 0.0  # v_ff holds its last value
+                self.updated = self.was_fresh = False
                 return flags
             self.a_ff = self.received_accel_ff  # all it needs is fresh: the stored messages'
         else:
@@ -397,9 +407,22 @@ class V2VEstimate:
             self.a_ff = cooperative_feedforward(
                 leader_accel, predecessor_accel, self.leader_accel_gain, self.predecessor_accel_gain
             )
-        self.v_ff = cooperative_feedforward(
+        v_ff = cooperative_feedforward(
             leader, predecessor, self.leader_speed_weight, self.predecessor_speed_weight
         )
+        if self.blend_time:  # a new message's change of v_ff fades in, from where it was
+            offset = self.v_ff_offset
+            if offset:
+                offset = low_pass(offset, 0.0, dt, self.blend_time)
+            if self.updated and self.was_fresh:
+                offset += self.raw_v_ff + self.v_ff_slope * dt - v_ff
+            self.v_ff_offset = offset
+            self.raw_v_ff = v_ff
+            self.v_ff_slope = self.leader_speed_weight * self.extrapolate * leader_accel
+            v_ff += offset
+        self.updated = False
+        self.was_fresh = not flags
+        self.v_ff = v_ff
         return flags
 
 
@@ -483,6 +506,8 @@ class V2VEstimateArray:
         self.v_ff, self.a_ff = xp.zeros(n), xp.zeros(n)
         self.distance, self.distance_term = xp.zeros(n), xp.zeros(n)
         self.distance_error, self.funnel_error = xp.zeros(n), xp.zeros(n)
+        self.updated, self.was_fresh = xp.zeros(n, dtype=bool), xp.zeros(n, dtype=bool)
+        self.raw_v_ff, self.v_ff_slope, self.v_ff_offset = xp.zeros(n), xp.zeros(n), xp.zeros(n)
         self.degraded = None  # hold: where the wide funnel is on
         self.switch = xp.zeros(n, dtype=xp.int64)
         self.fallback.reset()
@@ -522,6 +547,7 @@ class V2VEstimateArray:
             stored_stamp = getattr(self, f"{role}_stamp")
             take = usable & (stamp >= stored_stamp) & (xp.abs(speed) <= self.max_speed)
             stored_speed[take] = speed[take]
+            self.updated |= take
             good_accel = xp.where(xp.abs(accel) <= co.max_accel, accel, 0.0)
             getattr(self, f"{role}_accel")[take] = good_accel[take]
             stored_stamp[take] = stamp[take]
@@ -594,6 +620,22 @@ class V2VEstimateArray:
             self.funnel_error = gap_errors + xp.where(self.degraded, 0.0, self.distance_term)
         else:
             self.funnel_error = gap_errors + self.distance_term
+        if co.blend_time:  # as the scalar's: a new message's change of v_ff fades in
+            offset = self.v_ff_offset
+            if dt < _INF:
+                offset = low_pass(offset, 0.0, dt, co.blend_time)
+                jump = self.updated & self.was_fresh
+                offset = xp.where(
+                    jump, offset + (self.raw_v_ff + self.v_ff_slope * dt - v_ff), offset
+                )
+            if fallback.holds:
+                offset = xp.where(lost, 0.0, offset)
+            self.v_ff_offset = offset
+            self.raw_v_ff = v_ff
+            self.v_ff_slope = co.leader_speed_weight * self.extrapolate * leader_accel
+            v_ff = v_ff + offset
+        self.updated = xp.zeros(self.n, dtype=bool)
+        self.was_fresh = ~lost
         if fallback.holds:
             self.a_ff = xp.where(lost, 0.0, self.received_accel_ff)
             self.v_ff = xp.where(lost, self.v_ff, v_ff)
