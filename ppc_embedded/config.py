@@ -75,7 +75,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
         "range_rate_filter": 0.05,  # s, low-pass time constant of the range rate
         "fallback_filter": 1.0,  # s, low-pass of the fallback's predecessor speed estimate
         "max_accel": 20.0,  # m/s^2: larger received |a| is rejected (counts 0)
-        "blend_time": 0.0,  # s: a new message's change of the speed feed-forward fades in (0: at once)
+        "blend_time": 0.0,  # s: a new message's change of v_ff fades in (0: at once)
         "leader_distance_weight": 0.0,  # of the predecessor's distance error to the leader, [0, 1]
         "max_distance_error": 1.0,  # m: the funnel takes up at most this of the received error
     },
