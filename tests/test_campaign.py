@@ -272,7 +272,8 @@ parameters: {platoon.vehicles: 2, simulation.duration: 1.0}
 leaders: [{profile: csv, path: no_such_leader.csv}]
 """
     out = tmp_path / "out"
-    assert campaign(base, "--campaign", campaign_file(tmp_path, text), "--out", out) == 1
+    path = campaign_file(tmp_path, text)
+    assert campaign(base, "--campaign", path, "--out", out, "--keep-going") == 1
     rows = pq.read_table(out / "results.parquet").to_pylist()
     assert len(rows) == 2
     assert all("no_such_leader.csv" in r["error"] for r in rows)
@@ -526,8 +527,32 @@ def test_certify_runs_each_configs_campaigns_and_writes_one_record(tmp_path, mon
     listed = resources.describe("a.yaml").splitlines()
     assert len(listed) == 3 and listed[1].strip().startswith("lax.yaml: OK, 2 runs")
     assert main(["campaign", "--certify", "--target", "0.5"]) == 2  # the manifest's targets
+    # a first campaign that says NO: the others are not run (the record is NO whatever they say)
+    assert main([str(a) for a in (*args, "--force", "--margin", "1.01")]) == 1  # all thin
+    record = json.loads(record_path(shipped / "a.yaml").read_text())
+    assert [c["verdict"] for c in record["campaigns"]] == ["NO", "NOT RUN"]
+    assert record["verdict"] == "NO" and "strict.yaml not run" in record["evidence"]
     (shipped / "campaigns" / "certify.yaml").write_text("{}")
     with pytest.raises(ConfigError, match=r"no certification for a\.yaml"):
         from ppc_embedded.sim.campaign import certification
 
         certification()
+
+
+def test_a_campaign_stops_at_the_first_run_that_makes_it_no(base, tmp_path, capsys):
+    """Every run keeps less than the required 99 % margin: the first finished one makes the
+    verdict NO, the rest are cancelled (the verdict is the full campaign's: NO); --keep-going
+    runs them all; --resume from the stopped file does not run more."""
+    text = "runs: 12\nparameters: {platoon.vehicles: 2, simulation.duration: 2.0}"
+    path = campaign_file(tmp_path, text, "thin.yaml")
+    args = ("--campaign", path, "--margin", "0.99")
+    assert campaign(base, *args, "--out", tmp_path / "a") == 1
+    out = capsys.readouterr().out
+    rows = pq.read_table(tmp_path / "a" / "results.parquet").to_pylist()
+    assert 1 <= len(rows) < 12 and "stopped early" in out and "verdict: NO" in out
+    assert campaign(base, *args, "--out", tmp_path / "a", "--resume") == 1
+    assert len(pq.read_table(tmp_path / "a" / "results.parquet").to_pylist()) == len(rows)
+    capsys.readouterr()
+    assert campaign(base, *args, "--out", tmp_path / "b", "--keep-going") == 1
+    assert len(pq.read_table(tmp_path / "b" / "results.parquet").to_pylist()) == 12
+    assert "stopped early" not in capsys.readouterr().out

@@ -55,6 +55,26 @@ def test_every_item_gives_one_result_in_order_and_an_exception_is_a_failed_row(c
     assert "runs 3/3 done (1 failed)" in capsys.readouterr().err  # the progress line
 
 
+def slow_unless_first(index: int) -> int:
+    """Item 0 returns at once, the others after 30 s (never, if the stop cancels them)."""
+    if index:
+        import time
+
+        time.sleep(30.0)
+    return index
+
+
+def test_stop_cancels_the_pending_runs_and_returns_the_finished_ones():
+    import time
+
+    started = time.monotonic()
+    results = run_many(
+        slow_unless_first, range(6), workers=2, progress=False, stop=lambda r: r.value == 0
+    )
+    assert [r.index for r in results] == [0]
+    assert time.monotonic() - started < 25.0  # the 30 s runs were cancelled, not waited for
+
+
 def test_a_run_that_kills_its_worker_is_run_again(tmp_path):
     results = run_many(die_once, [str(tmp_path / "marker")], workers=1, progress=False)
     assert results[0].ok, results[0].error

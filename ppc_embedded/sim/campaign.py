@@ -782,6 +782,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--worst", type=int, default=5, help="worst runs written for replay")
     parser.add_argument("--retries", type=int, default=2, help="resubmissions of a lost run")
+    parser.add_argument(
+        "--keep-going",
+        action="store_true",
+        help="run every run even after one has made the verdict NO (default: stop there; "
+        "with --certify also the config's remaining campaigns)",
+    )
     parser.add_argument("--replay", type=int, metavar="RUN", help="simulate one run and plot it")
     parser.add_argument(
         "--verdict",
@@ -871,23 +877,31 @@ def execute(campaign: Campaign, out: Path, args, config_arg: str, campaign_arg: 
         row["error"] = result.error
         store.add(row)
 
+    def fails(result) -> bool:  # this run makes the verdict NO: the others cannot change it
+        row = result.value or {}
+        return not (result.ok and row["held"] and row["gaps_ok"] and row["margin"] >= args.margin)
+
     started = time.perf_counter()
     try:
-        run_many(
-            simulate_case,
-            todo,
-            scheduler=args.scheduler,
-            workers=args.workers,
-            progress=not args.no_progress,
-            retries=args.retries,
-            on_result=keep,
-        )
+        if args.keep_going or not any(fails(_as_result(row)) for row in done):
+            run_many(
+                simulate_case,
+                todo,
+                scheduler=args.scheduler,
+                workers=args.workers,
+                progress=not args.no_progress,
+                retries=args.retries,
+                on_result=keep,
+                stop=None if args.keep_going else fails,
+            )
     finally:
         store.close()
     wall = time.perf_counter() - started
     rows = _pyarrow().parquet.read_table(store.path).to_pylist()
     rows = [row for row in rows if row["run"] < campaign.runs]  # the report covers --runs
-    summary = report.summarise(rows, margin=args.margin, target=campaign.target)
+    summary = report.summarise(
+        rows, margin=args.margin, target=campaign.target, planned=campaign.runs
+    )
     worst = [
         write_replay(campaign, cases[i], out / "worst", config_arg, campaign_arg)
         for i in summary.worst[: max(0, args.worst)]
@@ -976,6 +990,9 @@ def certify(args: argparse.Namespace) -> int:
         config = load_config(shipped_path(name))
         entries = []
         for file in entry["campaigns"]:
+            if entries and entries[-1]["verdict"] == "NO" and not args.keep_going:
+                entries.append(_skipped(file, entries[-1]["file"]))  # NO whatever it would give
+                continue
             path = shipped_path(f"campaigns/{file}")
             campaign = load_campaign(config, path, runs=args.runs, seed=args.seed)
             out = (args.out or Path("out") / "certify") / Path(name).stem / Path(file).stem
@@ -987,6 +1004,13 @@ def certify(args: argparse.Namespace) -> int:
     for name, verdict in verdicts.items():
         print(f"  {name:28s} {verdict}")
     return 0 if all(v == "OK" for v in verdicts.values()) else 1
+
+
+def _as_result(row: dict):
+    """A stored row as the Result its run gave (to judge the rows a --resume starts from)."""
+    from ppc_embedded.sim.runner import Result
+
+    return Result(row["run"], None if row["error"] else row, row["error"])
 
 
 def _columns(cases: list[RunCase]) -> dict[str, str]:
@@ -1082,6 +1106,7 @@ def campaign_entry(
         "digest": campaign.digest,
         "seed": campaign.seed,
         "runs": summary.runs,
+        "planned": summary.planned,
         "completed": summary.completed,
         "errors": len(summary.errors),
         "violations": len(summary.violations),
@@ -1094,7 +1119,9 @@ def campaign_entry(
         "min_gap": None if math.isnan(summary.min_gap) else summary.min_gap,
         "verdict": summary.verdict,
         "summary": (
-            f"{name}: {summary.verdict}, {summary.completed} runs, "
+            f"{name}: {summary.verdict}, {summary.completed} runs"
+            + (f" (stopped early, of {summary.planned})" if summary.stopped_early else "")
+            + ", "
             f"{len(summary.violations)} violations ({len(summary.collisions)} at Delta_col), "
             f"bound {summary.upper_95:.3g} (target {summary.target:g}); " + describe_space(campaign)
         ),
@@ -1103,6 +1130,17 @@ def campaign_entry(
             {"run": run, "margin": None if math.isnan(margin) else margin}
             for run, margin in zip(summary.worst[:5], summary.worst_margins, strict=False)
         ],
+    }
+
+
+def _skipped(file: str, failed: str) -> dict:
+    """The record's entry of a campaign not run because the config failed ``failed``."""
+    return {
+        "file": file,
+        "verdict": "NOT RUN",
+        "runs": 0,
+        "summary": f"{file}: not run ({failed} made the verdict NO; --keep-going runs it)",
+        "worst": [],
     }
 
 
@@ -1139,14 +1177,16 @@ def _write_record(config: PlatoonConfig, entries: list[dict], purpose: str) -> P
 
     states = [e["verdict"] for e in entries]
     state = "NO" if "NO" in states else "INSUFFICIENT" if "INSUFFICIENT" in states else "OK"
-    evidence = "ppc campaign: " + "; ".join(
-        f"{e['file']} {e['completed']} runs, {e['violations']} violations, bound "
-        f"{e['upper_95']:.3g} <= {e['target']:g}"
-        if e["verdict"] == "OK"
-        else f"{e['file']} {e['verdict']}: {e['completed']} runs, {e['violations']} violations, "
-        f"bound {e['upper_95']:.3g} (target {e['target']:g})"
-        for e in entries
-    )
+
+    def said(e: dict) -> str:
+        if e["verdict"] == "NOT RUN":
+            return f"{e['file']} not run"
+        counts = f"{e['completed']} runs, {e['violations']} violations, bound {e['upper_95']:.3g}"
+        if e["verdict"] == "OK":
+            return f"{e['file']} {counts} <= {e['target']:g}"
+        return f"{e['file']} {e['verdict']}: {counts} (target {e['target']:g})"
+
+    evidence = "ppc campaign: " + "; ".join(said(e) for e in entries)
     return verdict.write_verdict(
         config,
         ok=state == "OK",

@@ -78,6 +78,7 @@ class Summary:
     margins: list[float] = field(default_factory=list)
     seeds: list[int] = field(default_factory=list)
     closest: float = math.nan
+    planned: int = 0  # the campaign's runs (more than ``runs`` when it stopped early)
     collisions: list[int] = field(default_factory=list)  # a gap reached Delta_col
     worst_margins: list[float] = field(default_factory=list)  # of ``worst`` (NaN: error)
     min_gap: float = math.nan  # smallest gap of all runs
@@ -92,9 +93,19 @@ class Summary:
     def ok(self) -> bool:
         return self.verdict == "OK"
 
+    @property
+    def stopped_early(self) -> bool:
+        return self.planned > self.runs
+
     def format(self) -> str:
         lines = [
-            f"{self.runs} runs, {self.completed} completed, {len(self.errors)} failed",
+            f"{self.runs} runs, {self.completed} completed, {len(self.errors)} failed"
+            + (
+                f"; stopped early, {self.planned - self.runs} of {self.planned} not run: the "
+                "verdict could no longer be OK (--keep-going runs them all)"
+                if self.stopped_early
+                else ""
+            ),
             f"funnel or gap violations: {len(self.violations)} of {self.completed} "
             f"({len(self.collisions)} reached Delta_col; smallest gap {self.min_gap:.3f} m); "
             f"violation probability <= {self.upper_95:.3g} (Clopper-Pearson, one-sided "
@@ -114,8 +125,13 @@ class Summary:
         return "\n".join(lines)
 
 
-def summarise(rows: list[dict], margin: float = 0.05, target: float = DEFAULT_TARGET) -> Summary:
-    """The :class:`Summary` of the Parquet rows of a campaign."""
+def summarise(
+    rows: list[dict],
+    margin: float = 0.05,
+    target: float = DEFAULT_TARGET,
+    planned: int | None = None,
+) -> Summary:
+    """The :class:`Summary` of the Parquet rows of a campaign (``planned``: of how many runs)."""
     rows = sorted(rows, key=lambda r: r["run"])
     errors = [r["run"] for r in rows if r["error"] is not None]
     good = [r for r in rows if r["error"] is None]
@@ -132,6 +148,7 @@ def summarise(rows: list[dict], margin: float = 0.05, target: float = DEFAULT_TA
         margin=margin,
         upper_95=clopper_pearson_upper(len(violations), len(good)) if good else 1.0,
         target=target,
+        planned=len(rows) if planned is None else planned,
         worst=errors + [r["run"] for r in by_margin],
         margins=[float(r["margin"]) for r in good],
         seeds=[int(r["simulation.seed"]) for r in good if r.get("simulation.seed") is not None],

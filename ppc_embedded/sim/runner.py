@@ -15,6 +15,9 @@ run_many(..., scheduler=cluster.scheduler_address)``. What it promises:
 * Ctrl-C cancels every pending run, closes the client and the cluster it started, and
   re-raises ``KeyboardInterrupt`` (results already passed to ``on_result`` are kept by the
   caller);
+* ``stop(result)`` returning True (after ``on_result``) cancels every pending run and returns
+  the results finished so far (``ppc campaign`` stops at the first run that makes its verdict
+  NO);
 * the local cluster listens on 127.0.0.1 only (its HTTP status page too), one single-threaded
   worker process per core (``workers``).
 
@@ -188,6 +191,7 @@ def run_many(
     retries: int = 2,
     on_result: Callable[[Result], None] | None = None,
     connect_timeout: float = 20.0,
+    stop: Callable[[Result], bool] | None = None,
 ) -> list[Result]:
     """``function(item)`` for every item on Dask; one :class:`Result` per item, in order.
 
@@ -195,7 +199,9 @@ def run_many(
     ``tcp://HOST:PORT`` address, else a LocalCluster of ``workers`` processes (default: one per
     core) is started and closed. ``on_result(result)`` is called on this process as each run
     finishes (completion order), e.g. to store rows as they come. ``connect_timeout`` [s]: an
-    unreachable ``scheduler`` raises ConnectionError after it. See the module doc.
+    unreachable ``scheduler`` raises ConnectionError after it. ``stop(result)`` True: the
+    pending runs are cancelled, the finished ones returned (fewer Results than items). See the
+    module doc.
     """
     items = list(items)
     if not items:
@@ -212,13 +218,15 @@ def run_many(
                 f"cannot reach the Dask scheduler at {scheduler}: {exc}"
             ) from None
         with client:
-            return _gather(distributed, client, function, items, progress, retries, on_result)
+            return _gather(distributed, client, function, items, progress, retries, on_result, stop)
     finally:
         if cluster is not None:
             cluster.close()
 
 
-def _gather(distributed, client, function, items, progress, retries, on_result) -> list[Result]:
+def _gather(
+    distributed, client, function, items, progress, retries, on_result, stop
+) -> list[Result]:
     results: list[Result | None] = [None] * len(items)
     attempts = [1] * len(items)
     futures = {}
@@ -245,6 +253,9 @@ def _gather(distributed, client, function, items, progress, retries, on_result) 
             bar.update(result)
             if on_result is not None:
                 on_result(result)
+            if stop is not None and stop(result):
+                client.cancel(list(futures), force=True)
+                break
     except BaseException:
         client.cancel(list(futures), force=True)
         raise
