@@ -134,6 +134,7 @@ class Cooperation:
     range_rate_filter: float = 0.05
     fallback_filter: float = 1.0
     max_accel: float = 20.0
+    blend_time: float = 0.0
     leader_distance_weight: float = 0.0
     max_distance_error: float = 1.0
 
@@ -159,7 +160,7 @@ class Cooperation:
             f"recovery_time must be finite and >= 0, got {self.recovery_time!r}",
         )
         require(self.fallback in FALLBACKS, f"fallback must be one of {FALLBACKS}")
-        for name in ("range_rate_filter", "fallback_filter"):
+        for name in ("range_rate_filter", "fallback_filter", "blend_time"):
             value = getattr(self, name)
             require(
                 math.isfinite(value) and value >= 0.0,
