@@ -1,7 +1,7 @@
 # N = 150 followers at 100 Hz with |u| <= 30 kN: config/large_pf_100hz.yaml (leader speed and
 # acceleration fed forward over V2V beside the paper's PF law) plus two additions (neither in the
 # paper; see ppc_embedded.controller.Cooperation and VehicleController):
-#   * the relayed distance error to the leader (cooperative.leader_distance: 1): every follower
+#   * the relayed distance error to the leader (cooperative.leader_distance_weight: 1): every follower
 #     broadcasts e_i + E_{i-1}, its follower adds the received value (brought to now with its own
 #     odometry) to its gap error inside the funnel, so follower i regulates its distance error to
 #     the leader and the gap errors no longer add up along the string (E_ss of eq. metric2

@@ -19,4 +19,4 @@ __all__ = [
     "load_config",
     "parse_config",
 ]
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -266,8 +266,8 @@ class _Parser:
         given = self.mapping(data.get(name) or {}, name)
         schema = SCHEMA[name]
         for old, new in RENAMED.get(name, {}).items():
-            if old in given:  # TRANSITIONAL (until the helpers' branches are merged): accepted
-                given = {**{k: v for k, v in given.items() if k != old}, new: given[old]}
+            if old in given:
+                raise self.error(f"{name}.{old}", f"renamed to {name}.{new} in 0.2.0")
         unknown = sorted(set(given) - set(schema), key=str)
         if unknown:
             raise self.error(f"{name}.{unknown[0]}", f"unknown key (allowed: {', '.join(schema)})")
@@ -444,7 +444,7 @@ class _Parser:
     def cooperation(
         self, data: Mapping[str, Any], headway: float, architecture: str
     ) -> Cooperation:
-        """The ``cooperative:`` section (``leader_distance`` needs PF and no headway)."""
+        """The ``cooperative:`` section (``leader_distance_weight`` needs PF and no headway)."""
         values = self.section(data, "cooperative")
         out: dict[str, Any] = {}
         for key, value in values.items():

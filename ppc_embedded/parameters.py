@@ -185,37 +185,3 @@ class Cooperation:
     @property
     def needs_distance(self) -> bool:
         return self.leader_distance_weight > 0.0
-
-    # TRANSITIONAL (removed before the merge of issue 19): the old names, for code on branches
-    @property
-    def leader_speed(self) -> float:
-        return self.leader_speed_weight
-
-    @property
-    def predecessor_speed(self) -> float:
-        return self.predecessor_speed_weight
-
-    @property
-    def leader_distance(self) -> float:
-        return self.leader_distance_weight
-
-
-# TRANSITIONAL (removed before the merge of issue 19): the old keyword names, for code on branches
-_RENAMED = {
-    "leader_speed": "leader_speed_weight",
-    "predecessor_speed": "predecessor_speed_weight",
-    "leader_accel": "leader_accel_gain",
-    "predecessor_accel": "predecessor_accel_gain",
-    "leader_distance": "leader_distance_weight",
-}
-_generated_init = Cooperation.__init__
-
-
-def _init_with_old_names(self, *args, **kwargs):
-    for old, new in _RENAMED.items():
-        if old in kwargs:
-            kwargs[new] = kwargs.pop(old)
-    _generated_init(self, *args, **kwargs)
-
-
-Cooperation.__init__ = _init_with_old_names  # type: ignore[method-assign]

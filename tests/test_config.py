@@ -177,6 +177,16 @@ def test_invalid_yaml(tmp_path):
         (with_("vehicles.2.desired_gap", 10.0), "vehicles.2.desired_gap", "strictly between"),
         (with_("vehicles.2", 5), "vehicles.2", "must be a mapping"),
         (with_("simulation", 5), "simulation", "must be a mapping"),
+        (
+            with_("cooperative.leader_speed", 1.0),
+            "cooperative.leader_speed",
+            "renamed to cooperative.leader_speed_weight in 0.2.0",
+        ),
+        (
+            with_("cooperative.predecessor_accel", 0.5),
+            "cooperative.predecessor_accel",
+            "renamed to cooperative.predecessor_accel_gain",
+        ),
     ],
 )
 def test_each_config_error_names_file_key_reason(data, key, reason):

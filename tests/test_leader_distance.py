@@ -1,4 +1,4 @@
-"""The relayed distance error to the leader (cooperative.leader_distance): cooperate(), the
+"""The relayed distance error to the leader (cooperative.leader_distance_weight): cooperate(), the
 odometry that brings it to now, the fallback, the batch path, the channel, and what it does to
 a string (E_ss of eq. metric2 invariant to N)."""
 

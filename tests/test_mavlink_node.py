@@ -63,7 +63,7 @@ def test_required_input_rates():
     assert required_input_rates(slower) == {"front": 20.0}
     bd = ROBOTS.replace("platoon", architecture="bd")
     assert required_input_rates(bd) == {"front": 50.0, "rear": 50.0}
-    v2v = ROBOTS.replace("cooperative", predecessor_speed=1.0)
+    v2v = ROBOTS.replace("cooperative", predecessor_speed_weight=1.0)
     assert required_input_rates(v2v) == {"front": 50.0, "speed": 50.0}  # range-rate fallback
 
 
@@ -93,7 +93,7 @@ def test_node_csv_rows_in_the_run_file_layout(tmp_path):
     assert math.isnan(run["p"][0][2])  # no position yet at the first tick
 
 
-# --- the V2V distance relay (cooperative.leader_distance) ----------------------------------------
+# --- the V2V distance relay (cooperative.leader_distance_weight) ------------------------------
 LEADER, PREDECESSOR, OWN = 5, 1, 2  # system ids: the plant's leader, rover 1, rover 2 (node 2's)
 
 
@@ -104,7 +104,9 @@ class RecordingController:
     """
 
     def __init__(self, leader_distance: float) -> None:
-        self.cooperation = Cooperation(leader_speed=1.0, leader_distance=leader_distance)
+        self.cooperation = Cooperation(
+            leader_speed_weight=1.0, leader_distance_weight=leader_distance
+        )
         self.rear = None  # PF
         self.calls: list[tuple[float, dict]] = []
         self.distance_error = 0.25
@@ -131,7 +133,7 @@ def relay_node(monkeypatch):
     """``make(leader_distance, **options)``: node 2 (lock-step) with a RecordingController; what
     it sends is recorded in ``node.sent``. Its link is closed at teardown."""
     nodes = []
-    config = ROBOTS.replace("cooperative", leader_speed=1.0)
+    config = ROBOTS.replace("cooperative", leader_speed_weight=1.0)
 
     def make(leader_distance: float = 1.0, **options) -> MavlinkNode:
         controller = RecordingController(leader_distance)
@@ -276,7 +278,7 @@ def test_v2v_reaches_the_controller_only_on_the_tick_thread():
     """Issue 18 item 4: a receive thread hammers the node with V2V states while its tick thread
     runs in real time. Every ``cooperate`` call runs on the tick thread (which also runs
     ``step``), in the order the states arrived, none lost, none twice, none rejected."""
-    config = ROBOTS.replace("cooperative", leader_speed=1.0)
+    config = ROBOTS.replace("cooperative", leader_speed_weight=1.0)
     options = NodeOptions(
         vehicle=2, url="udpout:127.0.0.1:9", v2v_leader=LEADER, v2v_predecessor=PREDECESSOR
     )

@@ -31,8 +31,8 @@ node's beacon times (10 Hz by default, each vehicle with its own phase). The pla
 leader's radio too (vehicle 0: its speed, backward-difference acceleration, the tick's stamp).
 At a beacon of vehicle j:
 
-* its state (with its distance error, with ``cooperative.leader_distance``; the leader's is 0)
-  goes to follower j+1 as ``V2VStateRx`` (+ ``V2VDistanceRx``);
+* its state (with its distance error, with ``cooperative.leader_distance_weight``; the
+  leader's is 0) goes to follower j+1 as ``V2VStateRx`` (+ ``V2VDistanceRx``);
 * its leader state goes as ``V2VLeaderRx`` to follower j+1 (in the same message as the state)
   and to every follower whose relay j is (:meth:`Radio.relays
   <ppc_embedded.sim.v2v.Radio.relays>`: the leader for every follower within ``range``, else
@@ -231,7 +231,7 @@ class CanPlant:
         self.platoon_clock = platoon_clock
         self.radio = Radio(self.v2v, n, np.random.default_rng(self.faults.seed + 1))
         cooperation = config.cooperation
-        self.distance = cooperation is not None and cooperation.leader_distance > 0.0
+        self.distance = cooperation is not None and cooperation.leader_distance_weight > 0.0
         # node -> its newest V2V frame of each kind since its last beacon (its radio's buffer)
         self._outbox: dict[int, dict[type, V2VTx]] = collections.defaultdict(dict)
         # due tick -> (sender, receiver, frames) to deliver then, each message lost or delivered

@@ -17,8 +17,8 @@ Each tick :meth:`V2VLink.tick`
    state it holds is at most ``cooperation.timeout`` old, that state relayed as ``V2VLeader``
    with ``Hops + 1`` and the leader's stamp unchanged (so every hop's delay shows in the age).
 
-With ``cooperative.leader_distance`` > 0 the radio also delivers the predecessor's distance error
-to the leader as ``V2VDistanceRx`` (follower 1: the leader's, 0), passed on as
+With ``cooperative.leader_distance_weight`` > 0 the radio also delivers the predecessor's
+distance error to the leader as ``V2VDistanceRx`` (follower 1: the leader's, 0), passed on as
 ``cooperate(stamp, predecessor_distance=...)`` with the same stamp conversion and future-stamp
 rejection, and each tick the link sends the node's own ``controller.distance_error`` as
 ``V2VDistance``. :meth:`V2VLink.tick` runs before ``controller.step``, so that is the value the
@@ -86,7 +86,7 @@ class V2VLink:
         self.enabled = cooperation is not None
         self.relay_timeout = cooperation.timeout if cooperation is not None else 0.0
         #: the config uses the distance error to the leader: V2VDistance out, V2VDistanceRx in
-        self.distance_enabled = self.enabled and cooperation.leader_distance > 0.0
+        self.distance_enabled = self.enabled and cooperation.leader_distance_weight > 0.0
         self._rx_types: tuple[type, ...] = (V2VStateRx, V2VLeaderRx) if self.enabled else ()
         if self.distance_enabled:
             self._rx_types += (V2VDistanceRx,)

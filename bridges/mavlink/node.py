@@ -48,9 +48,10 @@ V2V: with ``v2v_broadcast`` the node sends its vehicle's state every tick as
 autopilots' routing carries it to the platoon), and it feeds the states of the systems
 ``v2v_leader`` and ``v2v_predecessor`` into ``VehicleController.cooperate`` (docs/mavlink.md,
 "V2V"). Time base: lock-step plant time, else Unix time (synchronised clocks). With
-``cooperative.leader_distance`` > 0 it also sends, each tick after a step that computed it, the
-controller's finite ``distance_error`` as ``DEBUG_VECT`` "PPC_DIST" with the state's stamp, and
-feeds the ``v2v_predecessor`` system's one as ``cooperate(stamp, predecessor_distance=...)``.
+``cooperative.leader_distance_weight`` > 0 it also sends, each tick after a step that computed
+it, the controller's finite ``distance_error`` as ``DEBUG_VECT`` "PPC_DIST" with the state's
+stamp, and feeds the ``v2v_predecessor`` system's one as ``cooperate(stamp,
+predecessor_distance=...)``.
 """
 
 from __future__ import annotations
@@ -820,7 +821,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--v2v-broadcast",
         action="store_true",
         help="send this vehicle's state (LOCAL_POSITION_NED_COV) every tick, for the others "
-        "(with cooperative.leader_distance also its distance error, DEBUG_VECT PPC_DIST)",
+        "(with cooperative.leader_distance_weight also its distance error, DEBUG_VECT PPC_DIST)",
     )
     parser.add_argument("--v2v-leader", type=int, help="system id of the leader's V2V state")
     parser.add_argument(

@@ -16,9 +16,10 @@ grants (the stock 1 Hz until then), keeping each stream's phase.
 With ``v2v`` it also plays the platoon's shared radio: a node's V2V state
 (``protocol.V2V_MESSAGE``) is routed unchanged to every other rover's link, as ArduPilot's
 MAVLink routing forwards a broadcast, and the leader's own state is broadcast every step from
-system id ``sysid_base + N``. With ``cooperative.leader_distance`` > 0 the nodes' distance errors
-(``protocol.DISTANCE_MESSAGE``) are routed the same way and the leader broadcasts its own, 0,
-beside its state (same stamp). ``--csv`` writes the true states in the run-file layout.
+system id ``sysid_base + N``. With ``cooperative.leader_distance_weight`` > 0 the nodes'
+distance errors (``protocol.DISTANCE_MESSAGE``) are routed the same way and the leader
+broadcasts its own, 0, beside its state (same stamp). ``--csv`` writes the true states in the
+run-file layout.
 
 Clocks:
 
@@ -497,7 +498,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--v2v",
         action="store_true",
         help="route V2V messages between the rovers and broadcast the leader's state (system id "
-        "SYSID_BASE + N; with cooperative.leader_distance also its distance error, 0)",
+        "SYSID_BASE + N; with cooperative.leader_distance_weight also its distance error, 0)",
     )
     add_signing_arguments(parser)
     parser.add_argument("--csv", help="write the true states in the run-file layout (ppc plot)")

@@ -97,7 +97,7 @@ def test_v2v_outage_across_processes(tmp_path: Path):
     speed feed-forward, timeout 0.5 s): the nodes' status frames report V2V_LOST during the
     outage only, and the plant's log counts the V2V frames it delivered and lost."""
     config = load_config(config_path("paper_pf_100hz.yaml"))
-    raw = {**config.raw, "cooperative": {"leader_speed": 1.0, "timeout": 0.5}}
+    raw = {**config.raw, "cooperative": {"leader_speed_weight": 1.0, "timeout": 0.5}}
     raw["platoon"] = {**raw["platoon"], "vehicles": 3}
     config_file = tmp_path / "cooperative.yaml"
     config_file.write_text(yaml.safe_dump(raw), encoding="utf-8")

@@ -40,8 +40,8 @@ from ppc_embedded.controller import Cooperation
 from ppc_embedded.sim.v2v import V2VSpec
 
 V2V_LOST = int(Status.V2V_LOST)
-COOPERATIVE = {"leader_speed": 1.0, "timeout": 0.5}  # leader speed feed-forward (issue 9)
-WITH_DISTANCE = Cooperation(leader_speed=1.0, leader_distance=1.0)
+COOPERATIVE = {"leader_speed_weight": 1.0, "timeout": 0.5}  # leader speed feed-forward (issue 9)
+WITH_DISTANCE = Cooperation(leader_speed_weight=1.0, leader_distance_weight=1.0)
 
 
 @dataclass
@@ -49,7 +49,9 @@ class RecordingController:
     """What V2VLink uses of a VehicleController: ``cooperation``, ``cooperate`` and
     ``distance_error`` (set by the test as step() would; NaN, as after ``reset``)."""
 
-    cooperation: Cooperation | None = field(default_factory=lambda: Cooperation(leader_speed=1.0))
+    cooperation: Cooperation | None = field(
+        default_factory=lambda: Cooperation(leader_speed_weight=1.0)
+    )
     calls: list[tuple[float, dict[str, float]]] = field(default_factory=list)
     distance_error: float = math.nan
 
@@ -195,7 +197,7 @@ def received(codec: Codec, bus, kinds: tuple[type, ...] = (V2VStateRx, V2VDistan
 
 
 def distance_config(n: int = 3, leader_distance: float = 1.0):
-    return cooperative(vehicles=n).replace("cooperative", leader_distance=leader_distance)
+    return cooperative(vehicles=n).replace("cooperative", leader_distance_weight=leader_distance)
 
 
 def test_plant_carries_the_distance_error_with_the_state_message():
@@ -347,7 +349,7 @@ def distance_errors(config, s) -> np.ndarray:
 
 
 def test_distance_error_to_the_leader_in_lock_step(platoon):
-    """cooperative.leader_distance 1.0, N = 8 at 100 Hz for 20 s, 50 ms V2V delay and 10 %
+    """cooperative.leader_distance_weight 1.0, N = 8 at 100 Hz for 20 s, 50 ms V2V delay and 10 %
     loss: every follower holds its funnels, the gaps stay in (Delta_col, Delta_con), distance
     frames went both ways at every node, each controller's E_i is the true distance error to
     the leader (to 3 mm) and the tail's is no larger than follower 1's: the errors do not add

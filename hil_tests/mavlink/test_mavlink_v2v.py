@@ -10,7 +10,7 @@ from ppc_embedded import Status
 
 # Ploeg-style speed feed-forward; on loss the predecessor's speed from the range rate (the
 # default 'hold' fallback, fallback_kp 20, loses the robots' band: see the helper's report)
-COOPERATIVE = {"predecessor_speed": 1.0, "timeout": 0.5, "fallback": "range_rate"}
+COOPERATIVE = {"predecessor_speed_weight": 1.0, "timeout": 0.5, "fallback": "range_rate"}
 
 
 def v2v_platoon(

@@ -1,4 +1,4 @@
-"""The distance error to the leader over MAVLink V2V (``cooperative.leader_distance``): every
+"""The distance error to the leader over MAVLink V2V (``cooperative.leader_distance_weight``): every
 node broadcasts its controller's ``distance_error`` as DEBUG_VECT "PPC_DIST", the plant routes it
 as ArduPilot's routing would and sends follower 1 the leader's 0, and each follower feeds its
 predecessor's into ``VehicleController.cooperate(stamp, predecessor_distance=...)`` (lock-step)."""
@@ -17,8 +17,8 @@ from ppc_embedded.config import ConfigError
 #: The leader's speed fed forward (needed to bring a received distance error to now), the
 #: predecessor's distance error relayed with weight 1; on loss the range-rate fallback.
 COOPERATIVE = {
-    "leader_speed": 1.0,
-    "leader_distance": 1.0,
+    "leader_speed_weight": 1.0,
+    "leader_distance_weight": 1.0,
     "timeout": 0.5,
     "fallback": "range_rate",
 }
@@ -33,8 +33,8 @@ def distance_platoon(hil_config, platoon_factory, cooperative: dict) -> Platoon:
     try:
         platoon = v2v_platoon(hil_config, platoon_factory, cooperative=cooperative)
     except ConfigError as exc:
-        if "leader_distance: needs architecture" in str(exc):
-            pytest.skip(f"the controller refuses leader_distance in kinematic mode: {exc}")
+        if "leader_distance_weight: needs architecture" in str(exc):
+            pytest.skip(f"the controller refuses leader_distance_weight in kinematic mode: {exc}")
         raise
     platoon.distances, platoon.sent = {}, {0: []}
     for node in platoon.nodes:
@@ -137,7 +137,7 @@ def test_a_stale_distance_is_a_lost_v2v(hil_config, platoon_factory):
 
 def test_no_distance_on_the_wire_without_leader_distance(hil_config, platoon_factory):
     """leader_distance 0: the same V2V platoon sends and reads no DEBUG_VECT at all."""
-    plain = {key: value for key, value in COOPERATIVE.items() if key != "leader_distance"}
+    plain = {key: value for key, value in COOPERATIVE.items() if key != "leader_distance_weight"}
     platoon = distance_platoon(hil_config, platoon_factory, plain)
     run_lockstep(platoon, 6.0)
     assert "DEBUG_VECT" not in platoon.sent[0] and "LOCAL_POSITION_NED_COV" in platoon.sent[0]

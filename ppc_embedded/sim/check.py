@@ -230,7 +230,7 @@ def carried_share(config: PlatoonConfig) -> float:
     cooperation = config.cooperation
     if cooperation is None:
         return 1.0
-    return 1.0 - cooperation.leader_speed - cooperation.predecessor_speed
+    return 1.0 - cooperation.leader_speed_weight - cooperation.predecessor_speed_weight
 
 
 def leader_envelope(spec: SimulationSpec) -> tuple[float, float]:
@@ -267,8 +267,9 @@ def estimate_loops(
     cooperation = config.cooperation
     if cooperation is not None and cooperation.needs_distance:
         problems.append(
-            "the relayed distance error (cooperative.leader_distance "
-            f"{cooperation.leader_distance:g}) enters the position funnel as the predecessor's "
+            "the relayed distance error (cooperative.leader_distance_weight "
+            f"{cooperation.leader_distance_weight:g}) enters the position funnel as the "
+            "predecessor's "
             "signal, brought to now by odometry: no loop gain of this vehicle, so not in the "
             "linear estimate; how it travels along the string (V2V delay and loss: "
             "simulation.v2v) only the simulation shows"

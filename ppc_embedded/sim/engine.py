@@ -14,7 +14,7 @@ With a ``cooperative:`` section the controllers get V2V information from the cha
 :mod:`ppc_embedded.sim.v2v` (``simulation.v2v``: beacons, latency, loss, clocks, relays, outage)
 in the sampled mode: each tick first what arrived (``cooperate``), then the step, then the
 beacons due in that tick go out with its state (and each vehicle's distance error to the leader
-with ``cooperative.leader_distance``). The accurate mode gives them ideal, current speeds of
+with ``cooperative.leader_distance_weight``). The accurate mode gives them ideal, current speeds of
 leader and predecessor.
 """
 

@@ -396,7 +396,7 @@ class _SpecParser:
         if integrator == "accurate" and co is not None and co.needs_distance:
             raise self.error(
                 "integrator",
-                "accurate cannot relay cooperative.leader_distance (it needs the ticks of a "
+                "accurate cannot relay cooperative.leader_distance_weight (it needs the ticks of a "
                 "sampled loop): use sampled",
             )
         if integrator == "accurate" and not vehicle.paper:

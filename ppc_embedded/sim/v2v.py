@@ -24,7 +24,7 @@ rate_hz``, m = 0, 1, ..., with its own phase drawn uniformly in ``[0, 1 / rate_h
 goes out at the first control tick at or after its instant (at most one per tick) and carries
 that tick's state: speed, acceleration (the backward difference of the speed over the tick, what
 a speed sensor's derivative gives), the sender's broadcast value (the distance error to the
-leader of ``cooperative.leader_distance``, as computed in that tick; the Ploeg CACC's desired
+leader of ``cooperative.leader_distance_weight``, as computed in that tick; the Ploeg CACC's desired
 acceleration), and the tick's time in the sender's clock as its stamp.
 
 **Who hears what.** Follower j+1 takes vehicle j's beacon as its predecessor's message. Every

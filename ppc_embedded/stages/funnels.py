@@ -70,7 +70,7 @@ class PositionFunnelStage:
 
     def shares_rho(self, other: PositionFunnelStage) -> bool:
         """Whether ``other`` has the same rho(t) (the same floor and decay)."""
-        return (self.floor, self.decay) == (other.floor, other.decay)
+        return self.floor == other.floor and self.decay == other.decay
 
     def term(self, rho: float, e: float) -> float:
         """``rho^-1 r(xi) eps(xi)`` of ``xi = e / rho`` clamped inside ``(-m_lower, m_upper)``,

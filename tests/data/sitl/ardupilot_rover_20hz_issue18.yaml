@@ -9,7 +9,7 @@
 #   zero set-point; RMS speed error 0.0125 m/s on the ArduPilot Rover SITL trace).
 # Without feed-forward the funnel term must produce the leader's 1 m/s itself and `ppc
 #   tune` is infeasible on this vehicle (phase margin 42 deg < 45 at the widest funnel of
-#   this geometry). cooperative.leader_speed (V2V) carries the leader's speed; the
+#   this geometry). cooperative.leader_speed_weight (V2V) carries the leader's speed; the
 #   predecessor's speed instead was measured string-unstable (funnel lost at 4-7 s with 4
 #   followers: each rover's 30% overshoot adds up). fallback_kp: the same 0.8 1/s loop on
 #   the wide fallback funnel (the default 20 destabilises this vehicle at start-up).
@@ -79,6 +79,6 @@ simulation:
     noise: 0.01
     max_range: 8.0
 cooperative:
-  leader_speed: 1.0
+  leader_speed_weight: 1.0
   fallback: hold
   fallback_kp: 0.8
