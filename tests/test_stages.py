@@ -294,6 +294,31 @@ def test_the_odometer_ring_wraps_and_equals_its_twin():
         assert scalar.odometer_at(stamp) == twin.odometer_at(np.array([stamp]), np.array([0]))[0]
 
 
+@pytest.mark.parametrize("blend_time", [0.0, 0.5])
+def test_a_new_messages_step_of_the_feedforward_fades_in_over_blend_time(blend_time):
+    """Issue 20: at 10 Hz beacons a braking leader's speed arrives in steps; with
+    ``blend_time`` the speed feed-forward v_ff goes on from where it was and approaches the new
+    value as a first-order lag of that time constant (without it, it steps)."""
+    co = Cooperation(leader_speed_weight=1.0, timeout=1.0, extrapolate=False, blend_time=blend_time)
+    estimate = V2VEstimate(co, 100.0, 0.2)
+    v_ff = []
+    for k in range(400):  # 10 m/s, then at t = 1 s a beacon says 7 m/s
+        t = k * DT
+        if k % 10 == 0:
+            estimate.receive(t, leader_speed=10.0 if t < 1.0 else 7.0)
+        estimate.update(t, math.inf if k == 0 else DT, 4.0, True, 10.0, 0, 0.0)
+        v_ff.append(estimate.v_ff)
+    arrival = 100  # the tick of t = 1 s
+    assert v_ff[arrival - 1] == pytest.approx(10.0)
+    if blend_time == 0.0:
+        assert v_ff[arrival] == pytest.approx(7.0)
+        return
+    assert float(np.abs(np.diff(v_ff)).max()) < 0.1  # continuous: no 3 m/s step
+    after = v_ff[arrival + 50]  # blend_time later: 1/e of the step is left
+    assert after - 7.0 == pytest.approx(3.0 * math.exp(-1.0), rel=0.02)
+    assert v_ff[-1] == pytest.approx(7.0, abs=0.01)
+
+
 COOPERATIONS = {
     "hold-relay": Cooperation(
         leader_speed_weight=1.0,
