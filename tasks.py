@@ -2,8 +2,12 @@
 """Set-up and the two everyday commands, with nothing but Python 3.10+ and pip.
 
     python3 tasks.py demo   # venv + install, then simulate config/paper_pf.yaml (summary, plots)
-    python3 tasks.py test   # venv + install, then the test suite (unit + HIL), without SITL
-    python3 tasks.py sitl   # the HIL tests on real ArduPilot Rover SITL (real time, ~5 min)
+    python3 tasks.py test   # venv + install, then the whole test suite: unit + HIL, then SITL
+
+``test`` runs everything but the real-autopilot tests first, then ``sitl`` (``hil_tests/sitl``,
+real ArduPilot Rover SITL in real time, about 7 min) on its own, so that nothing else takes the
+CPU it needs; it fails if either part fails. Given test paths (``tasks.py test tests/x.py``) it
+runs just those.
 
 Other targets: ``lint`` (ruff), ``bench`` (benchmarks), ``verdicts`` (``ppc check`` every shipped
 config and write its verdict record beside it), ``install`` (build the wheel, install it with
@@ -30,6 +34,7 @@ VENV = Path(os.environ.get("PPC_VENV", ROOT / ".venv"))
 BIN = VENV / ("Scripts" if os.name == "nt" else "bin")
 PYTHON = BIN / "python"
 STAMP = VENV / ".ppc-installed"
+SITL = (PYTHON, "-m", "pytest", "-m", "sitl", "hil_tests/sitl", "--durations=0")
 
 
 def ensure_venv() -> None:
@@ -90,9 +95,12 @@ def main(argv: list[str]) -> None:
     if target == "demo":
         run(BIN / "ppc", "simulate", "config/paper_pf.yaml", "--out", "out/demo", *rest)
     elif target == "test":
-        run(PYTHON, "-m", "pytest", "-m", "not sitl", *rest)
+        suite = subprocess.run([str(PYTHON), "-m", "pytest", "-m", "not sitl", *rest], cwd=ROOT)
+        if not any((ROOT / arg.split("::")[0]).exists() for arg in rest if arg[:1] != "-"):
+            run(*SITL, *rest)
+        sys.exit(suite.returncode)
     elif target == "sitl":
-        run(PYTHON, "-m", "pytest", "-m", "sitl", "hil_tests/sitl", "--durations=0", *rest)
+        run(*SITL, *rest)
     elif target == "lint":
         run(BIN / "ruff", "check", ".")
         run(BIN / "ruff", "format", "--check", ".")
