@@ -35,6 +35,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "hil_tests" / "sitl"))
 
+import pytest  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 from sitl_harness import SitlPlatoon, find_sitl, sitl_lock  # noqa: E402
 
@@ -239,10 +240,13 @@ def engage_with(platoon: SitlPlatoon, plain: list[PlainP], i: int) -> None:
         beat = platoon.vehicles[i].heartbeat
         if beat is not None and beat.custom_mode == GUIDED and beat.armed:
             return
-        if beat is not None and beat.custom_mode != GUIDED:
-            platoon.set_mode(i, GUIDED)
-        elif beat is not None:
-            platoon.arm(i)
+        try:  # the harness fails a command without an ACK in 5 s: ask again, until the deadline
+            if beat is not None and beat.custom_mode != GUIDED:
+                platoon.set_mode(i, GUIDED)
+            elif beat is not None:
+                platoon.arm(i)
+        except pytest.fail.Exception as exc:
+            print(f"vehicle {i}: {exc}; asking again", flush=True)
     raise RuntimeError(f"vehicle {i} not armed in GUIDED")
 
 
