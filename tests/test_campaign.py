@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -42,6 +43,8 @@ leaders:
   - {profile: paper}
   - {profile: random, max_speed: 5.0, max_accel: 1.0, max_jerk: 1.0}
 """
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture
@@ -556,3 +559,14 @@ def test_a_campaign_stops_at_the_first_run_that_makes_it_no(base, tmp_path, caps
     assert campaign(base, *args, "--out", tmp_path / "b", "--keep-going") == 1
     assert len(pq.read_table(tmp_path / "b" / "results.parquet").to_pylist()) == 12
     assert "stopped early" not in capsys.readouterr().out
+
+
+def test_a_csv_leader_of_a_config_given_by_a_relative_path_is_found(monkeypatch):
+    """`ppc campaign config/ardupilot_rover_20hz.yaml` (relative, from the checkout): every run
+    failed with 'config/config/ardupilot_rover_leader.csv: cannot read the leader profile'."""
+    monkeypatch.chdir(ROOT)
+    campaign = load_campaign(load_config("config/ardupilot_rover_20hz.yaml"), runs=1)
+    case = campaign.case(0)
+    path = Path(case.raw["simulation"]["leader"]["path"])
+    assert path.is_absolute() and path.is_file()
+    assert case.config().vehicles == 4  # it loads: the leader profile is read

@@ -8,8 +8,8 @@ large_bd_100hz.yaml: {purpose: vehicle, campaigns: [road_n150.yaml, road_n25.yam
 headway_pf_100hz.yaml: {purpose: vehicle, campaigns: [road_n150.yaml, road_n25.yaml]}
 paper_pf_100hz.yaml: {purpose: vehicle, campaigns: [pf_100hz_evidence.yaml]}
 ir_robots_50hz.yaml: {purpose: vehicle, campaigns: [robots.yaml]}
-ardupilot_rover_20hz.yaml: {purpose: vehicle, campaigns: [robots.yaml]}
-ardupilot_rover_50hz.yaml: {purpose: vehicle, campaigns: [robots.yaml]}
+ardupilot_rover_20hz.yaml: {purpose: vehicle, campaigns: [rovers.yaml]}
+ardupilot_rover_50hz.yaml: {purpose: vehicle, campaigns: [rovers.yaml]}
 paper_pf.yaml: {purpose: research, campaigns: [paper.yaml]}
 paper_bd.yaml: {purpose: research, campaigns: [paper.yaml]}
 ir_robots.yaml: {purpose: research, campaigns: [paper.yaml]}

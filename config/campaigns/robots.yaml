@@ -1,4 +1,4 @@
-# The campaign of the small kinematic configs (ir_robots_50hz.yaml, ardupilot_rover_*.yaml):
+# The campaign of the small kinematic config ir_robots_50hz.yaml:
 # their own leader and sensors, the vehicles' draws anew every run, and where a config feeds
 # the leader's speed forward (cooperative:), V2V as on the road (10 Hz beacons, 100-300 ms,
 # 20 % Gilbert-Elliott loss in bursts of 3). 300 runs: a bound of 0.0099 without a violation.

@@ -191,7 +191,8 @@ class Campaign:
         simulation = raw.setdefault("simulation", {})
         leader_path = (simulation.get("leader") or {}).get("path")
         if leader_path and not Path(leader_path).is_absolute():  # keep it valid from anywhere
-            simulation["leader"]["path"] = str(Path(self.base.source).parent / leader_path)
+            resolved = (Path(self.base.source).parent / leader_path).resolve()
+            simulation["leader"]["path"] = str(resolved)
         values: dict[str, Any] = {}
         if "simulation.seed" not in self.parameters:
             values["simulation.seed"] = int(rng.integers(2**31))
