@@ -49,6 +49,9 @@ guards:
   input_timeout: 0.3
 simulation:
   duration: 45.0
+  # the leader's state as the SITL platoons had it: the autopilot's 20 Hz stream over radios
+  # without loss (the lossy radio is config/campaigns/rovers.yaml's, where this config is NO)
+  v2v: {rate_hz: 20.0}
   leader:
     profile: csv
     path: ardupilot_rover_leader.csv

@@ -49,7 +49,7 @@ def test_the_relay_and_the_integral_are_named_beside_the_estimate():
     (_, velocity), notes = estimate_loops(config)
     (relay,) = [n for n in notes if n.startswith("the relayed distance error")]
     (integral,) = [n for n in notes if n.startswith("integral action")]
-    assert "leader_distance 1)" in relay
+    assert "leader_distance_weight 1)" in relay
     force_gain = velocity.gain * 500.0  # the lightest vehicle's mass divides the loop gain
     zero = config.ki / force_gain
     assert f"{zero:.3g} 1/s" in integral and f"{velocity.gain / zero:.3g}x" in integral
