@@ -12,7 +12,9 @@
 # simulation.leader: the leader is a rover too: ardupilot_rover_leader_command.csv (its
 #   set-points: stand 10 s, 1 m/s, 0.5 m/s at 25 s, stop at 35 s) through this vehicle model
 #   (benchmarks/sitl_leader_profile.py): it overshoots to 1.29 m/s, as on SITL.
-# cooperative: the leader's speed over V2V, and its acceleration (0.5 s).
+# cooperative: the leader's speed over V2V, and its acceleration (0.2 s; was 0.5: on SITL with
+#   4 followers the steady cruise error was 0.081-0.102 m with 0.5, 0.060-0.064 m with 0.2, the
+#   model's 0.053-0.057 and 0.010-0.034 m; ppc check margins 40.0 -> 44.5 %).
 # ppc tune now also requires the delay margin (+1 input period of dead time) and no string
 #   amplification (ppc check): the 60-degree loop of the former config amplified at every funnel
 #   up to 2.9 m; with the margin 0.4 the narrowest passing funnel is 0.354 x (0.26 1/s at e = 0)
@@ -77,6 +79,6 @@ simulation:
     max_range: 8.0
 cooperative:
   leader_speed_weight: 1.0
-  leader_accel_gain: 0.5
+  leader_accel_gain: 0.2
   fallback: hold
   fallback_kp: 0.8

@@ -201,7 +201,10 @@ def test_check_rejects_what_failed_on_sitl(reverse, followers, ok):
 
 
 def designed(followers: int, level: int, rho_inf: float):
+    # the rover's vehicle with the cooperation these figures were measured with (the shipped
+    # config feeds 0.2 s of the leader's acceleration forward since, which damps the string)
     config = load_config(ROVER).replace(vehicles=followers)
+    config = config.replace("cooperative", leader_accel_gain=0.5)
     candidate = design(config, 20.0, rho_inf, 2.0, FEEDFORWARD_LEVELS[level])
     config = config.replace("funnel", rho_inf=rho_inf)
     return config.replace("gains", kp=candidate.kp)
