@@ -10,15 +10,15 @@ CPU it needs; it fails if either part fails. Given test paths (``tasks.py test t
 runs just those.
 
 Other targets: ``lint`` (ruff), ``bench`` (benchmarks), ``verdicts`` (``ppc check`` every shipped
-config and write its verdict record beside it), ``install`` (build the wheel, install it with
-one bus extra into fresh venvs outside the checkout, run a plant and nodes from there), ``vcan``
-(CAN HIL tests on a real SocketCAN vcan0 inside a throwaway QEMU VM; needs root for apt), ``arm64``
-(the unit tests and the CAN HIL subset on aarch64: a Debian arm64 root fs under qemu-user),
-``sitl`` (``hil_tests/sitl``: the node on real ArduPilot Rover SITL, from ``$ARDUPILOT_SITL`` or
-``../shared/ardupilot-sitl/``; real time, so one SITL run at a time: the tests take
-``flock /tmp/ppc-sitl.lock`` themselves). The
-venv is ``.venv`` (or ``$PPC_VENV``); it is (re)installed when pyproject.toml is newer than its
-stamp.
+config and write its verdict record beside it, research or vehicle as campaigns/certify.yaml says; a
+campaign certificate is kept: ``ppc campaign --certify`` rewrites those), ``install`` (build the
+wheel, install it with one bus extra into fresh venvs outside the checkout, run a plant and nodes
+from there), ``vcan`` (CAN HIL tests on a real SocketCAN vcan0 inside a throwaway QEMU VM; needs
+root for apt), ``arm64`` (the unit tests and the CAN HIL subset on aarch64: a Debian arm64 root fs
+under qemu-user), ``sitl`` (``hil_tests/sitl``: the node on real ArduPilot Rover SITL, from
+``$ARDUPILOT_SITL`` or ``../shared/ardupilot-sitl/``; real time, so one SITL run at a time: the
+tests take ``flock /tmp/ppc-sitl.lock`` themselves). The venv is ``.venv`` (or ``$PPC_VENV``); it is
+(re)installed when pyproject.toml is newer than its stamp.
 """
 
 from __future__ import annotations
@@ -51,19 +51,25 @@ def ensure_venv() -> None:
 
 RECORD_VERDICTS = """
 import sys
+from pathlib import Path
 from ppc_embedded import load_config
+from ppc_embedded.sim.campaign import certification
 from ppc_embedded.sim.check import check_config
-from ppc_embedded.verdict import write_verdict
+from ppc_embedded.verdict import CertificateKept, write_verdict
+purposes = {name: entry["purpose"] for name, entry in certification().items()}
 for path in sys.argv[1:]:
     config = load_config(path)
     report = check_config(config, jobs=2)
     runs = report.simulated
     margins, seeds = [r["margin"] for r in runs], [r["seed"] for r in runs]
     evidence = f"ppc check, {len(runs)} seeds"
-    record = write_verdict(
-        config, ok=report.ok, rate_hz=config.rate_hz, margins=margins, seeds=seeds,
-        evidence=evidence,
-    )
+    try:  # the purpose (vehicle or research) is the manifest's, campaigns/certify.yaml
+        record = write_verdict(
+            config, ok=report.ok, rate_hz=config.rate_hz, margins=margins, seeds=seeds,
+            evidence=evidence, purpose=purposes.get(Path(path).name, "vehicle"),
+        )
+    except CertificateKept as exc:
+        record = f"kept ({exc})"
     print(f"{path}: {'OK' if report.ok else 'NO'} -> {record}", flush=True)
 """
 

@@ -43,15 +43,21 @@ def test_can_node_refuses_a_config_that_fails_the_check(too_slow, caplog):
     assert f"ppc check {too_slow}" in caplog.text  # the command that makes one
 
 
-def test_can_node_refuses_the_config_that_ppc_check_rejects(caplog):
-    """config/ir_robots.yaml: every seed loses its funnel, its record says NO."""
+@pytest.mark.parametrize(
+    ("name", "reason"),
+    [
+        ("large_pf_100hz.yaml", "the verdict is NO"),  # its road campaign collides at run 1
+        ("ir_robots.yaml", "a research config"),  # the paper's robots: campaigns/certify.yaml
+    ],
+)
+def test_can_node_refuses_a_no_or_research_config(caplog, name, reason):
     with caplog.at_level(logging.ERROR):
         code = main(
             [
                 "node",
                 "can",
                 "--config",
-                str(CONFIG / "ir_robots.yaml"),
+                str(CONFIG / name),
                 "--vehicle",
                 "1",
                 "--interface",
@@ -60,7 +66,7 @@ def test_can_node_refuses_the_config_that_ppc_check_rejects(caplog):
                 "ppc-check-no",
             ]
         )
-    assert code == 3 and "the verdict is NO" in caplog.text
+    assert code == 3 and reason in caplog.text
 
 
 def test_check_simulate_runs_ppc_check_and_records_an_ok_verdict(tmp_path, caplog):

@@ -98,7 +98,8 @@ def test_every_shipped_config_carries_a_current_record(path):
     record = json.loads(record_path(path).read_text())
     assert record["digest"] == config_digest(load_config(path))
     verdict = verify_verdict(load_config(path))
-    assert verdict.ok == record["ok"], verdict.message
+    startable = record["ok"] and record.get("purpose", "vehicle") == "vehicle"
+    assert verdict.ok == startable, verdict.message
 
 
 def campaign_record(config, verdict="OK", purpose="vehicle"):
