@@ -14,9 +14,9 @@ config and write its verdict record beside it, research or vehicle as campaigns/
 campaign certificate is kept: ``ppc campaign --certify`` rewrites those), ``install`` (build the
 wheel, install it with one bus extra into fresh venvs outside the checkout, run a plant and nodes
 from there), ``vcan`` (CAN HIL tests on a real SocketCAN vcan0 inside a throwaway QEMU VM; needs
-root for apt), ``arm64`` (the unit tests and the CAN HIL subset on aarch64: a Debian arm64 root fs
-under qemu-user), ``sitl`` (``hil_tests/sitl``: the node on real ArduPilot Rover SITL, from
-``$ARDUPILOT_SITL`` or ``../shared/ardupilot-sitl/``; real time, so one SITL run at a time: the
+root for apt), ``arm64`` (the vehicle-side unit tests and the CAN HIL subset on aarch64: a Debian
+arm64 root fs under qemu-user), ``sitl`` (``hil_tests/sitl``: the node on real ArduPilot Rover SITL,
+from ``$ARDUPILOT_SITL`` or ``../shared/ardupilot-sitl/``; real time, so one SITL run at a time: the
 tests take ``flock /tmp/ppc-sitl.lock`` themselves). The venv is ``.venv`` (or ``$PPC_VENV``); it is
 (re)installed when pyproject.toml is newer than its stamp.
 """
@@ -74,21 +74,6 @@ for path in sys.argv[1:]:
 """
 
 
-# Numerical tests that take 100-560 s each under emulation (about 900 of the suite's 1700 s,
-# hil_tests/arm64/README.md) and test nothing architecture-specific that the rest does not: they
-# run on x86_64 in `test`; on arm64 they would push CI past its 30-minute budget.
-ARM64_DESELECTED = (
-    "tests/test_identify.py::test_the_ardupilot_trace_is_reproduced_within_5_cm_per_s",
-    "tests/test_sim.py::test_input_constraint_is_flagged_and_reported",
-    "tests/test_sim.py::test_halving_the_plant_step_changes_metrics_by_under_1_percent",
-    "tests/test_compare.py::test_compare_runs_every_law_and_given_ppc_configs",
-    # 2-5 s each natively (N = 5-40 platoons for 30-45 s, a tune search): string-level numerics
-    "tests/test_check_tune_compare.py::test_tune_designs_the_full_feedforward_dynamic_configs",
-    "tests/test_leader_distance.py::test_relay_makes_e_ss_invariant_to_n",
-    "tests/test_integral.py::test_bd_holds_at_100_hz_only_with_the_integral",
-)
-
-
 def run(*command: object) -> None:
     result = subprocess.run([str(c) for c in command], cwd=ROOT)
     if result.returncode:
@@ -133,9 +118,8 @@ def main(argv: list[str]) -> None:
             *rest,
         )
     elif target == "arm64":
-        # the unit tests and the CAN HIL subset (virtual bus) on aarch64: a Debian arm64 root fs
-        # under qemu-user (binfmt_misc), aarch64 wheels; cache in ~/.cache/ppc-embedded/arm64
-        slow = [f"--deselect={test}" for test in ARM64_DESELECTED]
+        # the vehicle-side unit tests and the CAN HIL subset (virtual bus) on aarch64: a Debian
+        # arm64 root fs under qemu-user (binfmt_misc), aarch64 wheels (hil_tests/arm64/ci.sh)
         run(
             "bash",
             "hil_tests/arm64/run.sh",
@@ -145,7 +129,6 @@ def main(argv: list[str]) -> None:
             "sh",
             "hil_tests/arm64/ci.sh",
             "-q",
-            *slow,
             *rest,
         )
     else:
