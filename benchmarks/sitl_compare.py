@@ -167,24 +167,7 @@ def start_follow(platoon: SitlPlatoon, followers: int) -> None:
         ):
             set_param(platoon, k, name, value)
     for k in range(1, followers + 1):
-        engage(platoon, k, FOLLOW)
-
-
-def engage(platoon: SitlPlatoon, k: int, mode: int, timeout: float = 60.0) -> None:
-    """The operator: mode, then arm, until both hold 2 s."""
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        beat = platoon.vehicles[k].heartbeat
-        if beat is not None and beat.custom_mode == mode and beat.armed:
-            if platoon.held(k, lambda b: b.custom_mode == mode and b.armed, 2.0):
-                return
-            continue
-        if beat is not None and beat.custom_mode != mode:
-            platoon.set_mode(k, mode)
-        elif beat is not None:
-            platoon.arm(k)
-        time.sleep(1.0)
-    raise RuntimeError(f"vehicle {k} not armed in mode {mode}: {platoon.texts[-5:]}")
+        platoon.engage(k, FOLLOW, 60.0)
 
 
 def run(law: str, followers: int) -> Row:

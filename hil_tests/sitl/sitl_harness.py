@@ -1014,19 +1014,24 @@ class SitlPlatoon:
     def engage_leader(self, timeout: float = 90.0) -> None:
         """Put the leader in GUIDED and arm it, as its operator would (bounded; fails with why)."""
         self.wait_ready(0, timeout)
+        self.engage(0, GUIDED, timeout)
+
+    def engage(self, k: int, mode: int, timeout: float) -> None:
+        """The operator puts vehicle k in ``mode`` and arms it, until both hold 2 s (bounded)."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            beat = self.vehicles[0].heartbeat
-            if beat is not None and beat.custom_mode == GUIDED and beat.armed:
-                if self.held(0, lambda b: b.custom_mode == GUIDED and b.armed, 2.0):
+            beat = self.vehicles[k].heartbeat
+            if beat is not None and beat.custom_mode == mode and beat.armed:
+                if self.held(k, lambda b: b.custom_mode == mode and b.armed, 2.0):
                     return
                 continue
-            if beat is not None and beat.custom_mode != GUIDED:
-                self.set_mode(0, GUIDED)
+            if beat is not None and beat.custom_mode != mode:
+                self.set_mode(k, mode)
             elif beat is not None and not beat.armed:
-                self.arm(0)
+                self.arm(k)
             time.sleep(1.0)
-        pytest.fail(f"the leader was not armed in GUIDED within {timeout:g} s: {self.texts[-5:]}")
+        who = "the leader" if k == 0 else f"vehicle {k}"
+        pytest.fail(f"{who} was not armed in mode {mode} within {timeout:g} s: {self.texts[-5:]}")
 
     def held(self, k: int, condition: Callable[[ModeSample], bool], dwell: float) -> bool:
         """``condition`` holds on every heartbeat of vehicle k for ``dwell`` s (waits)."""
