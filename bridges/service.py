@@ -138,8 +138,10 @@ class NodeService:
         gc.collect()
         gc.freeze()
         gc.disable()
-        self._next_ping = self.clock()
+        # READY=1 first, then arm the pings: the tick thread is already running and must not
+        # ping before systemd has heard READY=1 (a CI run saw WATCHDOG=1 arrive first).
         self.notifier.send("READY=1", *([f"STATUS={status}"] if status else []))
+        self._next_ping = self.clock()
 
     def tick(self, lateness: float) -> None:
         """End of a tick that started ``lateness`` s after its deadline (0 under lock-step)."""

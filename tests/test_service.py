@@ -139,6 +139,30 @@ def test_pings_only_while_ticks_are_on_time(notify_socket, restore_gc):
     assert receive(sock) == ["STOPPING=1"] and gc.isenabled()
 
 
+class TickingNotifier:
+    """Records what is sent; while READY=1 is on its way, the tick thread runs a tick."""
+
+    def __init__(self) -> None:
+        self.sent: list[str] = []
+        self.service: NodeService | None = None
+
+    def send(self, *fields: str) -> bool:
+        if fields[0] == "READY=1" and self.service is not None:
+            self.service.tick(0.0)
+        self.sent.append(fields[0])
+        return True
+
+
+def test_no_watchdog_ping_can_precede_ready(restore_gc):
+    notifier = TickingNotifier()
+    service = NodeService(0.01, notifier=notifier, watchdog=0.1, clock=FakeClock())
+    notifier.service = service
+    service.tick(0.0)  # ticks before ready(): nothing is sent
+    service.ready()
+    service.tick(0.0)
+    assert notifier.sent[0] == "READY=1" and notifier.sent.count("WATCHDOG=1") == 1
+
+
 def test_a_stalled_tick_loop_withholds_the_watchdog(notify_socket, restore_gc):
     """In-process CAN node in real time: one tick stalls 0.3 s while the process lives on."""
     import can
