@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from ppc_embedded import ConfigError, load_config
 from ppc_embedded.sim.engine import simulate
-from ppc_embedded.sim.v2v import KEYS, Channel, Radio, V2VSpec, v2v_spec
+from ppc_embedded.sim.v2v import KEYS, Channel, PlantRadio, Radio, V2VSpec, v2v_spec
 from tests.conftest import CONFIG
 
 DT = 0.01
@@ -216,6 +216,38 @@ def test_outage_delivers_nothing_and_flow_resumes():
     _, got = _run_channel(spec, 3, 150)
     ticks = {k for k, *_ in got}
     assert not ticks & set(range(50, 100)) and set(range(100, 150)) <= ticks
+
+
+def test_plant_radio_holds_the_newest_frames_and_delivers_them_after_their_latency():
+    """The bus plants' radios: a beacon takes the newest frame of each kind once; a message is
+    due at the first step at or after its arrival, never in the step it was sent, whole, in
+    sending order; messages due in skipped steps still come; outage and unreachable receivers
+    lose them (counted in frames)."""
+    air = PlantRadio(Radio(V2VSpec(rate_hz=None, delay=0.025), 3, np.random.default_rng(0)), DT)
+    air.hold(2, "state", "old")
+    air.hold(2, "state", "new")
+    air.hold(2, "distance", "d")
+    assert air.take(2) == {"state": "new", "distance": "d"} and air.take(2) == {}
+    assert air.due(0.0) == [0, 1, 2, 3]
+    assert air.send(0.10, 2, 3, ["a", "b"]) and air.send(0.10, 1, 2, ["c"])
+    assert [air.arrivals(k * DT) for k in (10, 11, 12)] == [[], [], []]
+    assert air.arrivals(0.13) == [(2, 3, ["a", "b"]), (1, 2, ["c"])]  # 0.125 -> step 13
+    assert air.delivered == 3 and air.lost == 0
+    air.send(0.2, 0, 1, ["x"])
+    assert air.arrivals(0.3) == [(0, 1, ["x"])]  # steps 23-29 skipped (a late real-time plant)
+    no_delay = PlantRadio(Radio(V2VSpec(rate_hz=None), 3, np.random.default_rng(0)), DT)
+    no_delay.send(0.5, 0, 1, ["y"])
+    assert no_delay.arrivals(0.5) == [] and no_delay.arrivals(0.51) == [(0, 1, ["y"])]
+    air.send(0.4, 1, 2, ["e", "f"])
+    air.send(0.4, 1, 3, ["g"])
+    assert air.arrivals(0.43, reachable=lambda i: i != 2) == [(1, 3, ["g"])]
+    assert air.lost == 2
+    cut = PlantRadio(Radio(V2VSpec(rate_hz=None, lost_after=1.0), 3, np.random.default_rng(0)), DT)
+    cut.send(0.99, 0, 1, ["z"])
+    assert cut.arrivals(1.0) == [] and (cut.lost, cut.delivered) == (1, 0)
+    lossy = PlantRadio(Radio(V2VSpec(loss=0.5), 3, np.random.default_rng(1)), DT)
+    sent = [lossy.send(0.0, 0, 1, ["s", "d"]) for _ in range(200)]
+    assert lossy.lost == 2 * sent.count(False) and 60 < sent.count(False) < 140
 
 
 def test_beyond_range_the_leader_state_is_relayed_one_hop_per_range():

@@ -87,7 +87,14 @@ from bridges.runtime import Shutdown, Ticker
 from ppc_embedded import PlatoonConfig, load_config
 from ppc_embedded.sim.models import RangeSensor, build_plant
 from ppc_embedded.sim.scenario import SimulationSpec, simulation_spec
-from ppc_embedded.sim.v2v import Radio, V2VSpec, add_v2v_arguments, v2v_from_args, v2v_spec
+from ppc_embedded.sim.v2v import (
+    PlantRadio,
+    Radio,
+    V2VSpec,
+    add_v2v_arguments,
+    v2v_from_args,
+    v2v_spec,
+)
 
 __all__ = ["CanPlant", "Dropout", "Faults", "add_arguments", "run", "v2v_from_args"]
 
@@ -230,15 +237,10 @@ class CanPlant:
         self.v2v = v2v_spec(config) if v2v is None else v2v
         self.platoon_clock = platoon_clock
         self.radio = Radio(self.v2v, n, np.random.default_rng(self.faults.seed + 1))
+        # each node's newest V2V frame of each kind since its last beacon, the messages in flight
+        self.air = PlantRadio(self.radio, self.dt)
         cooperation = config.cooperation
         self.distance = cooperation is not None and cooperation.leader_distance_weight > 0.0
-        # node -> its newest V2V frame of each kind since its last beacon (its radio's buffer)
-        self._outbox: dict[int, dict[type, V2VTx]] = collections.defaultdict(dict)
-        # due tick -> (sender, receiver, frames) to deliver then, each message lost or delivered
-        # whole
-        self._v2v_due: collections.defaultdict[int, list[tuple[int, int, list[V2VRx]]]] = (
-            collections.defaultdict(list)
-        )
         self._leader_speed = math.nan
 
     @property
@@ -252,7 +254,7 @@ class CanPlant:
         k, t = self.tick, self.t
         self._publish_sensors(k, t)
         if self.cooperative:
-            self._deliver_v2v(k, t)
+            self._deliver_v2v(t)
         self._send_all(self.codec.encode(PlantSync(k, self.lockstep), t))
         if self.faults.garbage and self.rng.random() < self.faults.garbage:
             self._send_garbage(t)
@@ -261,7 +263,9 @@ class CanPlant:
         else:
             self._drain(t)
         if self.cooperative:  # with the frames the nodes sent in this tick
-            self._beacons(k, t)
+            self._beacons(t)
+            self.counters.v2v_delivered = self.air.delivered
+            self.counters.v2v_lost = self.air.lost
         self._apply_delayed(k, t)
         stale = t - self.command_t > self.command_timeout
         self.applied = np.where(stale, self.config.guards.safe_command, self.command)
@@ -295,33 +299,28 @@ class CanPlant:
             if self.dynamic:
                 self._send_sensor(Speed(i, float(speeds[i - 1])), i, t)
 
-    def _deliver_v2v(self, k: int, t: float) -> None:
+    def _deliver_v2v(self, t: float) -> None:
         """The V2V messages due now, each to its receiver's bus (none during an outage)."""
-        radio = self.radio
-        outage = radio.outage(t)
-        for sender, receiver, message in self._v2v_due.pop(k, ()):
-            if outage:
-                self.counters.v2v_lost += len(message)
-                continue
-            self.counters.v2v_delivered += len(message)
-            shift = round(1000.0 * radio.stamp_shift(sender, receiver))  # into its clock [ms]
+        air = self.air
+        for sender, receiver, message in air.arrivals(t):
+            shift = round(1000.0 * air.stamp_shift(sender, receiver))  # into its clock [ms]
             for frame in message:
                 if shift:
                     frame = dataclasses.replace(frame, stamp=(frame.stamp + shift) % STAMP_MODULUS)
                 self._send(self._bus_of[receiver - 1], self.codec.encode(frame, t), t)
 
-    def _beacons(self, k: int, t: float) -> None:
-        """The beacons due in tick k: the leader's (this tick's state) and the nodes' (their
+    def _beacons(self, t: float) -> None:
+        """The beacons due now: the leader's (this tick's state) and the nodes' (their
         newest frames, sent in this tick)."""
         speed = float(self.world.v[0])
         accel = 0.0 if math.isnan(self._leader_speed) else (speed - self._leader_speed) / self.dt
         self._leader_speed = speed
-        due = self.radio.due(t, self.dt)
-        if not due.any():
+        due = self.air.due(t)
+        if not due:
             return
         stamp = stamp_ms(t if self.platoon_clock is None else self.platoon_clock())
         relays = self.radio.relays(self.world.p)
-        for sender in np.flatnonzero(due).tolist():
+        for sender in due:
             if sender == 0:  # the leader's radio: its state is its leader state, Hops 0
                 own: dict[type, V2VTx] = {
                     V2VState: V2VState(0, speed, accel, stamp),
@@ -330,10 +329,10 @@ class CanPlant:
                 if self.distance:
                     own[V2VDistance] = V2VDistance(0, 0.0, stamp)  # at its place
             else:
-                own = self._outbox.pop(sender, {})
-            self._beacon(k, t, sender, own, np.flatnonzero(relays == sender) + 1)
+                own = self.air.take(sender)
+            self._beacon(t, sender, own, np.flatnonzero(relays == sender) + 1)
 
-    def _beacon(self, k: int, t: float, sender: int, frames: dict, relayed) -> None:
+    def _beacon(self, t: float, sender: int, frames: dict, relayed) -> None:
         """Vehicle ``sender``'s beacon: its state (and distance error) to its follower, its
         leader state to the followers it relays to (``relayed``), each message on its link."""
         messages: dict[int, list[V2VRx]] = {}
@@ -353,17 +352,12 @@ class CanPlant:
                 rx = V2VLeaderRx(i, leader.speed, leader.accel, leader.stamp, leader.hops)
                 messages.setdefault(i, []).append(rx)
         for i, message in messages.items():
-            arrival = self.radio.link(sender, i, t)
-            if arrival is None:
-                self.counters.v2v_lost += len(message)
-                continue
-            tick = max(k + 1, math.ceil(arrival / self.dt - 1e-9))
-            self._v2v_due[tick].append((sender, i, message))
+            self.air.send(t, sender, i, message)
 
     def _forward_v2v(self, frame: V2VTx) -> None:
         """Node j's V2V frame, received now: into its radio, which sends it at its beacon."""
         if 1 <= frame.node <= self.config.vehicles:
-            self._outbox[frame.node][type(frame)] = frame
+            self.air.hold(frame.node, type(frame), frame)
 
     def _send_sensor(self, frame: FrontRange | RearRange | Speed, vehicle: int, t: float) -> None:
         msg = self.codec.encode(frame, t)

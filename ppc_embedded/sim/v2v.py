@@ -71,14 +71,18 @@ leader), loss was i.i.d. per delivery of one message (now per link, i.i.d. or bu
 was neither jitter nor clock offsets. ``delay``, ``loss``, ``lost_after`` and ``restored_at``
 keep their meaning.
 
-:class:`Radio` is the model, per message (the bus plants call it for every frame they route);
-:class:`Channel` is the simulator's vectorised use of it.
+:class:`Radio` is the model, per message; :class:`PlantRadio` is the bus plants' use of it (the
+CAN and the MAVLink plant route their frames through it); :class:`Channel` is the simulator's
+vectorised use of it.
 """
 
 from __future__ import annotations
 
 import argparse
+import heapq
+import itertools
 import math
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -89,6 +93,7 @@ from ppc_embedded.config import ConfigError, PlatoonConfig
 __all__ = [
     "KEYS",
     "Channel",
+    "PlantRadio",
     "Radio",
     "V2VSpec",
     "add_v2v_arguments",
@@ -298,6 +303,72 @@ class Radio:
         p = np.asarray(positions, dtype=float)
         first = np.searchsorted(-p, -(p[1:] + self.spec.range), side="left")
         return np.minimum(first, np.arange(n))
+
+
+class PlantRadio:
+    """A bus plant's emulated radios on a :class:`Radio`, stepping every ``dt`` s: each
+    vehicle's newest frames since its last beacon, the messages in flight, the counts.
+
+    Each step at plant time ``t``: :meth:`arrivals` (what is due now, to hand to the receivers),
+    then, once the nodes' frames of this step are in (:meth:`hold`), for each sender of
+    :meth:`due` its :meth:`take` (the frames of its beacon) :meth:`send` to each receiver: one
+    link draw per receiver, delivered at the first step at or after the arrival and after this
+    one. A message is a sequence of frames, lost or delivered whole; the counts are frames.
+    """
+
+    def __init__(self, radio: Radio, dt: float) -> None:
+        self.radio = radio
+        self.dt = dt
+        self.delivered = 0  #: frames delivered
+        self.lost = 0  #: frames lost: the link's loss, the outage, a receiver that is down
+        self._held: dict[int, dict[Hashable, Any]] = {}
+        self._flight: list[tuple[int, int, int, int, Sequence[Any]]] = []  # heap, by step
+        self._order = itertools.count()  # keeps the sending order within a step
+
+    def _step(self, t: float) -> int:
+        return round(t / self.dt)
+
+    def hold(self, sender: int, kind: Hashable, frame: Any) -> None:
+        """``sender``'s radio keeps ``frame`` as its newest of ``kind`` for its next beacon."""
+        self._held.setdefault(sender, {})[kind] = frame
+
+    def take(self, sender: int) -> dict[Hashable, Any]:
+        """The frames ``sender`` holds, by kind (emptied: a beacon sends each once)."""
+        return self._held.pop(sender, {})
+
+    def due(self, t: float) -> list[int]:
+        """The vehicles whose beacon goes out in the step at ``t`` (0 = the leader)."""
+        return np.flatnonzero(self.radio.due(t, self.dt)).tolist()
+
+    def send(self, t: float, sender: int, receiver: int, message: Sequence[Any]) -> bool:
+        """``message`` from ``sender`` to ``receiver`` at ``t``; False if its link lost it."""
+        arrival = self.radio.link(sender, receiver, t)
+        if arrival is None:
+            self.lost += len(message)
+            return False
+        step = max(self._step(t) + 1, math.ceil(arrival / self.dt - _TOLERANCE))
+        heapq.heappush(self._flight, (step, next(self._order), sender, receiver, message))
+        return True
+
+    def arrivals(
+        self, t: float, reachable: Callable[[int], bool] | None = None
+    ) -> list[tuple[int, int, Sequence[Any]]]:
+        """``(sender, receiver, message)`` due at or before the step at ``t``, in sending order;
+        none during the outage, none to a receiver that is not ``reachable`` (counted lost)."""
+        step, flight, out = self._step(t), self._flight, []
+        outage = self.radio.outage(t)
+        while flight and flight[0][0] <= step:
+            _, _, sender, receiver, message = heapq.heappop(flight)
+            if outage or (reachable is not None and not reachable(receiver)):
+                self.lost += len(message)
+            else:
+                self.delivered += len(message)
+                out.append((sender, receiver, message))
+        return out
+
+    def stamp_shift(self, sender: int, receiver: int) -> float:
+        """Seconds to add to a stamp of ``sender``'s clock to read it in ``receiver``'s."""
+        return float(self.radio.stamp_shift(sender, receiver))
 
 
 class Channel:
