@@ -21,6 +21,18 @@ distance errors (``protocol.DISTANCE_MESSAGE``) are routed the same way and the 
 broadcasts its own, 0, beside its state (same stamp). ``--csv`` writes the true states in the
 run-file layout.
 
+The road channel (``v2v_channel``: the config's ``simulation.v2v``, or ``--v2v-*``; without
+either every message is routed at once, as above) puts the radio of
+:mod:`ppc_embedded.sim.v2v` between the rovers (:class:`~ppc_embedded.sim.v2v.PlantRadio`, as
+the CAN plant): each rover's radio keeps the newest state (and distance error) its node sent
+since its last beacon and broadcasts them at its beacon times (vehicle j = rover j, 0 = the
+leader, whose message is its state of that step); each other rover receives a beacon after its
+latency or loses it, drawn per link (state and distance error together), its ``time_usec``
+shifted by the clock offsets (re-packed, and re-signed with the platoon key, when non-zero);
+nothing is delivered during the outage. The nodes take the leader's state from the leader's
+own broadcast, so the leader's beacon reaches the rovers within ``range`` of it only and
+``hop_delay`` is unused.
+
 Clocks:
 
 * ``realtime``: one step per control period on absolute deadlines (:class:`bridges.runtime.Ticker`),
@@ -38,6 +50,7 @@ its profile.
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import dataclasses
 import logging
@@ -68,14 +81,30 @@ from ppc_embedded.config import ConfigError, PlatoonConfig, load_config
 from ppc_embedded.sim.layout import column_names
 from ppc_embedded.sim.models import Leader, RangeSensor, build_plant
 from ppc_embedded.sim.scenario import simulation_spec
+from ppc_embedded.sim.v2v import (
+    PlantRadio,
+    Radio,
+    V2VSpec,
+    add_v2v_arguments,
+    v2v_from_args,
+    v2v_spec,
+)
 
-__all__ = ["MavlinkRoverPlant", "add_arguments", "run"]
+__all__ = ["MavlinkRoverPlant", "add_arguments", "restamp", "run", "v2v_channel"]
 
 log = logging.getLogger(__name__)
 LOOPBACK = "127.0.0.1"
 HEARTBEAT_PERIOD = 1.0  # s
 CLOCKS = ("lockstep", "realtime")
 AUTOPILOTS: dict[str, type[RoverAutopilot]] = {"ardupilot": RoverAutopilot, "px4": Px4Autopilot}
+
+
+def restamp(msg: mavlink.MAVLink_message, shift_us: int, mav: mavlink.MAVLink) -> bytes:
+    """A V2V message with ``time_usec + shift_us`` (at least 0), packed (and signed, if ``mav``
+    signs) by ``mav``, which should have the message's source ids; ``msg`` is left as it is."""
+    moved = copy.copy(msg)
+    moved.time_usec = max(0, msg.time_usec + shift_us)
+    return bytes(moved.pack(mav))
 
 
 class _HeldLeader:
@@ -118,6 +147,7 @@ class MavlinkRoverPlant(Background):
         lockstep_timeout: float = 1.0,
         leader_delay: float = 2.0,
         v2v: bool = False,
+        v2v_channel: V2VSpec | None = None,
         on_step: Callable[[MavlinkRoverPlant], None] | None = None,
     ) -> None:
         if config.mode != "kinematic":
@@ -156,14 +186,19 @@ class MavlinkRoverPlant(Background):
         self.on_step = on_step
         self.v2v = v2v
         self.leader_sysid = sysid_base + n  #: the leader's V2V broadcasts come from this system
-        self._leader_mav = mavlink.MAVLink(
-            None, self.leader_sysid, mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
-        )
-        if signing_key is not None:
-            signing = self._leader_mav.signing
-            signing.secret_key, signing.sign_outgoing, signing.link_id = signing_key, True, 0
-            signing.timestamp = int((time.time() - 1420070400) * 100000)  # MAVLink 2 epoch
+        self._signing_key = signing_key
+        self._leader_mav = self._encoder(self.leader_sysid, mavlink.MAV_COMP_ID_ONBOARD_COMPUTER)
+        self._encoders = {
+            (self.leader_sysid, mavlink.MAV_COMP_ID_ONBOARD_COMPUTER): self._leader_mav
+        }
         self.v2v_forwarded = 0  #: V2V frames routed between rovers
+        if v2v and v2v_channel is None and "v2v" in (config.raw.get("simulation") or {}):
+            v2v_channel = v2v_spec(config)
+        self.v2v_channel = v2v_channel if v2v else None  #: None: every message at once
+        self.air: PlantRadio | None = None  #: the road channel's radios (with v2v_channel)
+        if self.v2v_channel is not None:
+            rng = np.random.default_rng((spec.seed if seed is None else seed) + 1)
+            self.air = PlantRadio(Radio(self.v2v_channel, n, rng), self.dt)
         cooperation = config.cooperation
         #: the leader also broadcasts its distance error to itself, 0 (leader_distance > 0)
         self.leader_distance = v2v and cooperation is not None and cooperation.needs_distance
@@ -216,6 +251,16 @@ class MavlinkRoverPlant(Background):
     def leader_started(self) -> float | None:
         return self.leader.start
 
+    @property
+    def v2v_delivered(self) -> int:
+        """V2V frames the road channel delivered (0 without one: see ``v2v_forwarded``)."""
+        return 0 if self.air is None else self.air.delivered
+
+    @property
+    def v2v_lost(self) -> int:
+        """V2V frames the road channel lost (link loss, outage, the receiver's radio down)."""
+        return 0 if self.air is None else self.air.lost
+
     def blackout(self, i: int, duration: float) -> None:
         """Cut rover i's link both ways for ``duration`` s of plant time (radio loss)."""
         rover = self.rovers[i - 1]
@@ -233,7 +278,10 @@ class MavlinkRoverPlant(Background):
                     continue
                 rover.attached = True
                 if self.v2v and msg.get_type() in (V2V_MESSAGE, DISTANCE_MESSAGE):
-                    self._route(rover, msg.get_msgbuf())
+                    if self.air is None:
+                        self._route(rover, msg.get_msgbuf())
+                    else:  # into the rover's radio, for its next beacon
+                        self.air.hold(rover.index, msg.get_type(), msg)
                     continue
                 for reply in rover.autopilot.handle(msg, t):
                     rover.link.send(reply)
@@ -245,6 +293,56 @@ class MavlinkRoverPlant(Background):
             if rover is not source and self.t >= rover.down_until:
                 rover.link.forward(frame)
                 self.v2v_forwarded += 1
+
+    def _encoder(self, sysid: int, compid: int) -> mavlink.MAVLink:
+        """A packer with the source ids ``sysid``/``compid``, signing with the platoon's key."""
+        mav, key = mavlink.MAVLink(None, sysid, compid), self._signing_key
+        if key is not None:
+            signing = mav.signing
+            signing.secret_key, signing.sign_outgoing, signing.link_id = key, True, 0
+            signing.timestamp = int((time.time() - 1420070400) * 100000)  # MAVLink 2 epoch
+        return mav
+
+    def _beacons(self, air: PlantRadio) -> None:
+        """The beacons due now, each rover's newest V2V frames (the leader's: this step's) to
+        every other rover, the leader's to those within its range, one link draw each."""
+        t = self.t
+        due = air.due(t)
+        if not due:
+            return
+        relays = air.radio.relays(self.plant.p)
+        for sender in due:
+            message = list(air.take(sender).values())
+            if not message:
+                continue
+            for rover in self.rovers:
+                i = rover.index
+                if i != sender and (sender != 0 or relays[i - 1] == 0):
+                    air.send(t, sender, i, message)
+
+    def _deliver(self, air: PlantRadio) -> None:
+        """The V2V frames due now, to their receivers' links (stamps in the receiver's clock)."""
+        t = self.t
+
+        def reachable(i: int) -> bool:
+            return t >= self.rovers[i - 1].down_until
+
+        for sender, receiver, message in air.arrivals(t, reachable):
+            shift = round(1e6 * air.stamp_shift(sender, receiver))  # [us]
+            link = self.rovers[receiver - 1].link
+            for msg in message:
+                link.forward(self._restamped(msg, shift))
+                self.v2v_forwarded += 1
+
+    def _restamped(self, msg: mavlink.MAVLink_message, shift_us: int) -> bytes:
+        """``msg`` as on the wire, unchanged when ``shift_us`` is 0, else :func:`restamp`-ed
+        with a packer of its source ids."""
+        if not shift_us:
+            return bytes(msg.get_msgbuf())
+        ids = msg.get_srcSystem(), msg.get_srcComponent()
+        if ids not in self._encoders:
+            self._encoders[ids] = self._encoder(*ids)
+        return restamp(msg, shift_us, self._encoders[ids])
 
     def _serve_until(self, duration: float) -> None:
         end = time.monotonic() + duration
@@ -262,15 +360,22 @@ class MavlinkRoverPlant(Background):
         rear_true = np.append(gaps[1:], math.inf)
         front = self.front_sensor.measure(t, gaps)
         rear = self.rear_sensor.measure(t, rear_true)
-        if self.v2v:  # the leader's own broadcast, every step
+        if self.air is not None:
+            self._deliver(self.air)
+        if self.v2v:  # the leader's own broadcast, every step (its radio's, at its beacons)
             speed = float(self.plant.v[0])
             accel = (speed - self.leader.speed(t - self.dt)) / self.dt if t > 0 else 0.0
             stamp = t if lockstep else time.time()  # lock-step: plant time; else Unix time
             stamp_us = round(stamp * 1e6)
-            state = v2v_message(stamp_us, float(self.plant.p[0]), speed, accel)
-            self._route(None, state.pack(self._leader_mav))
+            messages = [v2v_message(stamp_us, float(self.plant.p[0]), speed, accel)]
             if self.leader_distance:
-                self._route(None, distance_message(stamp_us, 0.0).pack(self._leader_mav))
+                messages.append(distance_message(stamp_us, 0.0))
+            for msg in messages:
+                frame = msg.pack(self._leader_mav)
+                if self.air is None:
+                    self._route(None, frame)
+                else:
+                    self.air.hold(0, msg.get_type(), msg)
         for rover in self.rovers:
             if t < rover.down_until:
                 continue
@@ -383,6 +488,8 @@ class MavlinkRoverPlant(Background):
 
     def _advance(self, dt: float) -> None:
         t = self.t
+        if self.air is not None:  # with the frames the nodes sent in this step
+            self._beacons(self.air)
         if self.leader.start is None:
             ready = all(r.autopilot.armed and r.autopilot.guided for r in self.rovers)
             if not ready:
@@ -500,6 +607,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="route V2V messages between the rovers and broadcast the leader's state (system id "
         "SYSID_BASE + N; with cooperative.leader_distance_weight also its distance error, 0)",
     )
+    add_v2v_arguments(
+        parser.add_argument_group(
+            "road V2V channel (with --v2v; default simulation.v2v of the config, if any, else "
+            "every message routed at once)"
+        )
+    )
     add_signing_arguments(parser)
     parser.add_argument("--csv", help="write the true states in the run-file layout (ppc plot)")
 
@@ -525,6 +638,15 @@ class _CsvLog:
 
     def close(self) -> None:
         self.file.close()
+
+
+def v2v_channel(config: PlatoonConfig, args: argparse.Namespace) -> V2VSpec | None:
+    """The road channel of ``simulation.v2v`` with the ``--v2v-*`` options on top; None (every
+    message at once) when neither is given."""
+    given = any(getattr(args, name) is not None for name in vars(args) if name.startswith("v2v_"))
+    if not given and "v2v" not in (config.raw.get("simulation") or {}):
+        return None
+    return v2v_from_args(config, args)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -561,6 +683,7 @@ def run(args: argparse.Namespace) -> int:
         lockstep_timeout=args.lockstep_timeout,
         leader_delay=args.leader_delay,
         v2v=args.v2v,
+        v2v_channel=v2v_channel(config, args),
         on_step=sink,
     )
     shutdown.on_close(plant.stop)
@@ -568,10 +691,20 @@ def run(args: argparse.Namespace) -> int:
         print(f"rover {i}: sysid {ap.sysid}, node --vehicle {i} --url {url}", flush=True)
     if args.v2v:
         print(f"leader: V2V from sysid {plant.leader_sysid}", flush=True)
+        channel = plant.v2v_channel
+        log.info("V2V: %s", "every message at once" if channel is None else channel.summary)
     plant.start(args.duration)
     try:
         while plant.running and not shutdown.wait(0.2):
             pass
     finally:
         shutdown.close()
+    if args.v2v:
+        log.info(
+            "plant: %d steps; V2V %d frames forwarded, %d delivered %d lost by the channel",
+            plant.step_count,
+            plant.v2v_forwarded,
+            plant.v2v_delivered,
+            plant.v2v_lost,
+        )
     return 0
