@@ -263,7 +263,6 @@ def v2v_lost(s, start: float = -np.inf, stop: float = np.inf) -> np.ndarray:
     return (flags >= 0) & ((flags.astype(int) & V2V_LOST) != 0)
 
 
-@pytest.mark.vcan
 def test_v2v_lost_mid_run_falls_back_and_recovers(platoon):
     """Leader-speed feed-forward, N = 10 at 100 Hz; V2V lost from t = 3 s to 5 s. Status frames
     of every follower report V2V_LOST once the information is older than the 0.5 s timeout,
