@@ -192,8 +192,8 @@ class MavlinkRoverPlant(Background):
             (self.leader_sysid, mavlink.MAV_COMP_ID_ONBOARD_COMPUTER): self._leader_mav
         }
         self.v2v_forwarded = 0  #: V2V frames routed between rovers
-        if v2v and v2v_channel is None and "v2v" in (config.raw.get("simulation") or {}):
-            v2v_channel = v2v_spec(config)
+        if v2v and v2v_channel is None:
+            v2v_channel = configured_channel(config)
         self.v2v_channel = v2v_channel if v2v else None  #: None: every message at once
         self.air: PlantRadio | None = None  #: the road channel's radios (with v2v_channel)
         if self.v2v_channel is not None:
@@ -371,7 +371,7 @@ class MavlinkRoverPlant(Background):
             if self.leader_distance:
                 messages.append(distance_message(stamp_us, 0.0))
             for msg in messages:
-                frame = msg.pack(self._leader_mav)
+                frame = msg.pack(self._leader_mav)  # also msg's wire bytes, which the radio sends
                 if self.air is None:
                     self._route(None, frame)
                 else:
@@ -640,13 +640,17 @@ class _CsvLog:
         self.file.close()
 
 
+def configured_channel(config: PlatoonConfig) -> V2VSpec | None:
+    """The road channel of the config's ``simulation.v2v``; None (every message at once) if it
+    has none."""
+    return v2v_spec(config) if "v2v" in (config.raw.get("simulation") or {}) else None
+
+
 def v2v_channel(config: PlatoonConfig, args: argparse.Namespace) -> V2VSpec | None:
     """The road channel of ``simulation.v2v`` with the ``--v2v-*`` options on top; None (every
     message at once) when neither is given."""
     given = any(getattr(args, name) is not None for name in vars(args) if name.startswith("v2v_"))
-    if not given and "v2v" not in (config.raw.get("simulation") or {}):
-        return None
-    return v2v_from_args(config, args)
+    return v2v_from_args(config, args) if given else configured_channel(config)
 
 
 def run(args: argparse.Namespace) -> int:
