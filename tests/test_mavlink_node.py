@@ -359,3 +359,28 @@ def test_the_broadcast_acceleration_uses_the_autopilots_clock():
     assert estimate.update(1.15, 1.05) == pytest.approx(2 / 3 * (1 - 1 / 3))  # from 1.05
     assert estimate.update(0.02, 0.0) is None  # the autopilot rebooted: afresh
     assert estimate.update(0.07, None) is None  # an invalid speed: skipped
+
+
+def test_lock_step_requests_go_out_in_the_step_whatever_the_batching(relay_node):
+    """A lock-step run is reproducible: the mode request a heartbeat makes due goes out before
+    the set-point of the sync that follows it, whether the two datagrams reach the node in one
+    batch or in two (before, the request followed the batch: one step later in one batch, the
+    same step in two, and the HIL platoons engaged 0.00-0.04 s apart from run to run)."""
+
+    def sync(k: int):
+        return from_autopilot(mavlink.MAVLink_system_time_message(0, round(k * 1000 / 50)))
+
+    sequences = []
+    for split in (False, True):
+        node = relay_node(set_mode=GUIDED)
+        node.driver.start()
+        for k in range(1, 120):  # 2.4 s: past the autopilot's settle time
+            batch = [from_autopilot(heartbeat(mode=0, armed=False)), sync(k)]
+            for part in [batch[:1], batch[1:]] if split else [batch]:
+                node._serve(part)
+        kinds = [m.get_type() for m in node.sent if m.get_type() != "HEARTBEAT"]
+        sequences.append(kinds)
+    assert "COMMAND_LONG" in sequences[0], "the node never asked for GUIDED"
+    assert sequences[0] == sequences[1]
+    first = sequences[0].index("COMMAND_LONG")
+    assert sequences[0][first + 1] == "SET_POSITION_TARGET_LOCAL_NED"

@@ -62,7 +62,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -401,6 +401,9 @@ class MavlinkNode(Background):
             self.commands.on_text(msg.text)
             log.info("autopilot %d: %s", src, msg.text)
         elif kind == "SYSTEM_TIME" and isinstance(self.driver, LockStepDriver):
+            # lock-step: the requests go out before this step's set-point, so the plant takes
+            # them in this step however the datagrams were batched (a run is reproducible)
+            self._poll_commands()
             self.driver.sync(round(msg.time_boot_ms * self.rate_hz / 1000.0))
 
     def _input(self, name: str, value: float | None, now: float) -> None:
@@ -510,8 +513,17 @@ class MavlinkNode(Background):
                 beat, self.watch.ready(self._now()), self._starting(), self.watch.reboots
             )
 
-    def _housekeeping(self) -> None:
-        """Receive thread: heartbeats on wall time, commands on driver time."""
+    def _serve(self, batch: Iterable[mavlink.MAVLink_message]) -> None:
+        """Receive thread: one batch of received messages, then the periodic sends (in
+        lock-step the command queue runs at each sync instead: see :meth:`_handle`)."""
+        for msg in batch:
+            self._handle(msg)
+        self._heartbeat_due()
+        if isinstance(self.driver, RealTimeDriver):
+            self._poll_commands()
+
+    def _heartbeat_due(self) -> None:
+        """Receive thread: the node's own 1 Hz heartbeat, on wall time."""
         wall = time.monotonic()
         if wall >= self._next_heartbeat:
             self._next_heartbeat = wall + 1.0
@@ -525,6 +537,9 @@ class MavlinkNode(Background):
                     3,
                 )
             )
+
+    def _poll_commands(self) -> None:
+        """Receive thread: the command queue on driver time (sends, retries, give-ups)."""
         if self.target_system is None:
             return
         starting = self._starting()
@@ -741,9 +756,7 @@ class MavlinkNode(Background):
                 if isinstance(self.driver, RealTimeDriver) and not self.driver.running:
                     break  # the tick thread died: stop() below re-raises its error
                 self.link.wait(0.02)
-                for msg in self.link.receive():
-                    self._handle(msg)
-                self._housekeeping()
+                self._serve(self.link.receive())
         finally:
             self.driver.stop()
             if self.target_system is not None:  # leave the rover with a zero set-point

@@ -36,10 +36,14 @@ def test_leader_braking_to_a_stop(hil_config, platoon_factory, leader_csv):
     platoon = platoon_factory(config)
     run_lockstep(platoon, 16.0)
     platoon.assert_paper_guarantees()
-    # The platoon stands: over the last 2 s the followers only jitter with the sensor noise.
+    # The platoon stands: over the last 2 s the followers only jitter with the sensor noise
+    # (1 cm, amplified down the string: RMS 0.019-0.039 m/s, the largest of the 100 samples up
+    # to 0.125 m/s at follower 4, about 3 sigma; a bound on that maximum held or not with the
+    # noise's alignment, so the jitter is bounded by its RMS).
     last = np.array([s.v for s in platoon.steps[-2 * int(config.rate_hz) :]])
     assert np.all(np.abs(last.mean(axis=0)) < 0.01), f"not stopped: {last.mean(axis=0)}"
-    assert np.all(np.abs(last).max(axis=0) < 0.1), f"not stopped: {np.abs(last).max(axis=0)}"
+    rms = np.sqrt((last**2).mean(axis=0))
+    assert np.all(rms < 0.05), f"not stopped: RMS speeds {rms} m/s"
 
 
 def test_rover_reverses_when_predecessor_backs_up(hil_config, platoon_factory, leader_csv):
