@@ -383,6 +383,35 @@ def test_ctrl_c_keeps_the_finished_rows_for_resume(base, tmp_path, monkeypatch, 
     assert len(pq.read_table(out / "results.parquet")) == 3
 
 
+def test_sigterm_keeps_the_finished_rows_as_ctrl_c_does(base, tmp_path, monkeypatch):
+    """A campaign stopped by SIGTERM (kill, systemd, a CI timeout; a background job ignores
+    SIGINT) keeps its finished rows in a readable results.parquet, and restores the handler."""
+    import os
+    import signal
+
+    from ppc_embedded.sim import runner
+    from ppc_embedded.sim.runner import Result
+
+    def one_then_sigterm(function, items, *, on_result, **options):
+        on_result(Result(0, function(items[0]), None, 0.5))
+        os.kill(os.getpid(), signal.SIGTERM)
+        raise AssertionError("SIGTERM did not stop the campaign")
+
+    def unhandled(signum, frame):  # the test's own handler: the campaign must replace it
+        pass
+
+    out = tmp_path / "out"
+    monkeypatch.setattr(runner, "run_many", one_then_sigterm)
+    previous = signal.signal(signal.SIGTERM, unhandled)
+    try:
+        assert campaign(base, "--campaign", campaign_file(tmp_path), "--out", out) == 130
+        assert signal.getsignal(signal.SIGTERM) is unhandled
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert [r["run"] for r in pq.read_table(out / "results.parquet").to_pylist()] == [0]
+    assert not list(out.glob("*.partial"))
+
+
 def test_replay_simulates_one_run_with_its_faults_and_plots_it(base, tmp_path, capsys):
     text = """
 runs: 2

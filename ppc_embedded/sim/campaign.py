@@ -36,13 +36,16 @@ that ``ppc simulate`` replays.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import hashlib
 import json
 import math
 import os
+import signal
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -817,14 +820,34 @@ def run(args: argparse.Namespace) -> int:
     from ppc_embedded.sim.runner import MissingDependency
 
     try:
-        if args.certify is not None:
-            return certify(args)
-        if args.config is None:
-            raise ConfigError("ppc campaign: give a CONFIG (or --certify)")
-        return _run(args)
+        with _sigterm_as_ctrl_c():
+            if args.certify is not None:
+                return certify(args)
+            if args.config is None:
+                raise ConfigError("ppc campaign: give a CONFIG (or --certify)")
+            return _run(args)
     except (MissingDependency, ConnectionError) as exc:
         print(f"ppc campaign: {exc}", file=sys.stderr)
         return 2
+
+
+@contextlib.contextmanager
+def _sigterm_as_ctrl_c():
+    """SIGTERM (``kill``, systemd, a CI timeout) stops a campaign as Ctrl-C does, so the runs
+    finished so far are kept in results.parquet for ``--resume`` (a background job of a
+    non-interactive shell ignores SIGINT: SIGTERM is how it is stopped). Main thread only."""
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _run(args: argparse.Namespace) -> int:
