@@ -468,6 +468,8 @@ def test_every_shipped_config_has_a_certification_that_loads():
     }
     assert (road["road_n150.yaml"].runs, road["road_n150.yaml"].target) == (300, 0.01)
     assert (road["road_n25.yaml"].runs, road["road_n25.yaml"].target) == (1000, 0.003)
+    described = describe_space(road["road_n25.yaml"])  # the record's scenario space
+    assert described.startswith("N = 25, ") and "vehicles" not in described
     for campaign in road.values():  # the space: 10 Hz, 100-300 ms, 20 % GE bursts of 3
         p = campaign.parameters
         assert p["simulation.v2v.rate_hz"].values == (10.0,)

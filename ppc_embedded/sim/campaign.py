@@ -1180,7 +1180,8 @@ def describe_space(campaign: Campaign) -> str:
             return "one of " + "/".join(str(v) for v in d.values)
         return str(d.values[0])
 
-    parts = [f"N = {campaign.base.vehicles}"]
+    vehicles = campaign.parameters.get("platoon.vehicles")  # a campaign may set N
+    parts = [f"N = {campaign.base.vehicles if vehicles is None else draw(vehicles)}"]
     if campaign.leaders:
         leaders = []
         for entry in campaign.leaders:
@@ -1188,7 +1189,8 @@ def describe_space(campaign: Campaign) -> str:
             leaders.append(entry["profile"] + (f" ({', '.join(extra)})" if extra else ""))
         parts.append("leaders: " + "; ".join(leaders))
     for path, d in campaign.parameters.items():
-        parts.append(f"{path.removeprefix('simulation.')} {draw(d)}")
+        if path != "platoon.vehicles":
+            parts.append(f"{path.removeprefix('simulation.')} {draw(d)}")
     if campaign.faults:
         parts.append(f"{len(campaign.faults)} fault kinds")
     return ", ".join(parts)
