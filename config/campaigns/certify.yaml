@@ -6,6 +6,7 @@ large_pf_relay_100hz.yaml: {purpose: vehicle, campaigns: [road_n150.yaml, road_n
 large_pf_100hz.yaml: {purpose: vehicle, campaigns: [road_n150.yaml, road_n25.yaml]}
 large_bd_100hz.yaml: {purpose: vehicle, campaigns: [road_n150.yaml, road_n25.yaml]}
 headway_pf_100hz.yaml: {purpose: vehicle, campaigns: [road_n150.yaml, road_n25.yaml]}
+road_bd_100hz.yaml: {purpose: vehicle, campaigns: [road_n150.yaml, road_n25.yaml]}
 paper_pf_100hz.yaml: {purpose: vehicle, campaigns: [pf_100hz_evidence.yaml]}
 ir_robots_50hz.yaml: {purpose: vehicle, campaigns: [robots.yaml]}
 ardupilot_rover_20hz.yaml: {purpose: vehicle, campaigns: [rovers.yaml]}
