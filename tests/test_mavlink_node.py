@@ -367,15 +367,16 @@ def test_lock_step_requests_go_out_in_the_step_whatever_the_batching(relay_node)
     batch or in two (before, the request followed the batch: one step later in one batch, the
     same step in two, and the HIL platoons engaged 0.00-0.04 s apart from run to run)."""
 
-    def sync(k: int):
-        return from_autopilot(mavlink.MAVLink_system_time_message(0, round(k * 1000 / 50)))
+    def sync(node: MavlinkNode, k: int):  # the plant's SYSTEM_TIME of step k
+        ms = round(k * 1000 / node.rate_hz)
+        return from_autopilot(mavlink.MAVLink_system_time_message(0, ms))
 
     sequences = []
     for split in (False, True):
         node = relay_node(set_mode=GUIDED)
         node.driver.start()
-        for k in range(1, 120):  # 2.4 s: past the autopilot's settle time
-            batch = [from_autopilot(heartbeat(mode=0, armed=False)), sync(k)]
+        for k in range(1, round(2.4 * node.rate_hz)):  # 2.4 s: past the autopilot's settle time
+            batch = [from_autopilot(heartbeat(mode=0, armed=False)), sync(node, k)]
             for part in [batch[:1], batch[1:]] if split else [batch]:
                 node._serve(part)
         kinds = [m.get_type() for m in node.sent if m.get_type() != "HEARTBEAT"]
