@@ -16,7 +16,7 @@ import math
 import time
 from collections.abc import Callable
 
-from ppc_embedded.law import funnel_margin, modulated_error, spacing_error
+from ppc_embedded.law import funnel_margin, modulated_error, performance, spacing_error
 from ppc_embedded.parameters import (
     ARCHITECTURES,
     FALLBACKS,
@@ -335,13 +335,14 @@ class VehicleController:
         tau = t - self._t0
         # 3. the position funnel(s) -> v_d, eqs. (v_d_predecessor_f), (v_d_bidirectional)
         front = self._front_funnel
-        rho = 1.0 if degraded else front.rho_at(tau)  # degraded: the whole band
+        # eq. (performance_functions), once for the funnels that share it; degraded: the band
+        rho = 1.0 if degraded else performance(tau, 1.0, front.floor, front.decay)
         v_d = front.term(rho, e_p)
         flags |= front.hit
         rear = self._rear_funnel
         if rear is not None and not degraded:  # degraded: the gap ahead alone
             if not self._rear_shares_rho:
-                rho = rear.rho_at(tau)
+                rho = performance(tau, 1.0, rear.floor, rear.decay)
             v_d -= rear.term(rho, rear_gap - self._rear_desired)
             flags |= rear.hit
         if v2v is None:

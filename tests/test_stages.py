@@ -16,6 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ppc_embedded.law import performance
 from ppc_embedded.parameters import Cooperation, Funnel, VelocityFunnel
 from ppc_embedded.stages.degraded import (
     BLEND,
@@ -94,7 +95,7 @@ def test_position_funnel_stage_equals_its_twin(funnels, steps):
     for k, (e, wide) in enumerate(steps):
         tau = k * DT
         errors = np.array([e, -e * 0.7, e * 1.3])
-        rhos = [1.0 if wide else s.rho_at(tau) for s in scalars]
+        rhos = [1.0 if wide else performance(tau, 1.0, s.floor, s.decay) for s in scalars]
         terms = [s.term(r, float(x)) for s, r, x in zip(scalars, rhos, errors, strict=True)]
         close(terms, twin.term(twin.rho_at(tau, np.full(N, wide)), errors))
         close([s.rho for s in scalars], twin.rho)
@@ -104,15 +105,14 @@ def test_position_funnel_stage_equals_its_twin(funnels, steps):
 
 def test_position_funnel_stage_clamps_at_the_edge_and_flags_it():
     stage = PositionFunnelStage(Funnel(4.0, 3.8, 3.8, 0.1, 1.0), 1e-3)
-    assert stage.rho_at(0.0) == 1.0 and stage.rho_at(50.0) < 0.05  # eq. performance_functions
-    inside = stage.term(stage.rho_at(0.0), 1.0)
+    inside = stage.term(1.0, 1.0)  # rho(0) = 1, eq. performance_functions
     assert stage.hit == 0 and inside > 0.0
     beyond = stage.term(1.0, 10.0)  # far outside: clamped to (1 - 1e-3) of the edge
     assert stage.hit == FUNNEL and stage.xi == pytest.approx(3.8 * 0.999) and math.isfinite(beyond)
     stage.term(1.0, 0.3)  # the degraded mode's whole band: a 0.3 m error is well inside
     assert stage.rho == 1.0 and stage.hit == 0
     same = PositionFunnelStage(Funnel(5.0, 3.8, 3.8, 0.1, 1.0), 0.1)  # another gap, same rho(t)
-    assert stage.shares_rho(same) and same.rho_at(7.0) == stage.rho_at(7.0)
+    assert stage.shares_rho(same)
     assert not stage.shares_rho(PositionFunnelStage(Funnel(4.0, 3.8, 3.8, 0.1, 2.0), 1e-3))
 
 

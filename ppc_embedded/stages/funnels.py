@@ -33,8 +33,9 @@ __all__ = [
 
 
 class PositionFunnelStage:
-    """One gap's position funnel: ``term(rho, e)`` with ``rho = rho_at(tau)``, ``tau`` the time
-    since the funnels (re)started (computed once per tick for the funnels that share it)."""
+    """One gap's position funnel: ``term(rho, e)``, ``rho = performance(tau, 1, floor, decay)``
+    of eq. (performance_functions) with ``tau`` the time since the funnels (re)started: the
+    caller computes it once per tick for the funnels that share it (a call fewer per tick)."""
 
     __slots__ = (
         "m_lower",
@@ -64,18 +65,14 @@ class PositionFunnelStage:
         self.rho = 1.0
         self.hit = 0
 
-    def rho_at(self, tau: float) -> float:
-        """eq. (performance_functions), ``tau`` the time since the funnels (re)started."""
-        return performance(tau, 1.0, self.floor, self.decay)
-
     def shares_rho(self, other: PositionFunnelStage) -> bool:
         """Whether ``other`` has the same rho(t) (the same floor and decay)."""
         return self.floor == other.floor and self.decay == other.decay
 
     def term(self, rho: float, e: float) -> float:
         """``rho^-1 r(xi) eps(xi)`` of ``xi = e / rho`` clamped inside ``(-m_lower, m_upper)``,
-        ``rho`` this tick's normalised performance function (:meth:`rho_at`, or 1 for the
-        degraded mode's whole band); ``hit`` is ``FUNNEL_VIOLATION`` if it was clamped, else 0."""
+        ``rho`` this tick's normalised performance function (or 1 for the degraded mode's
+        whole band); ``hit`` is ``FUNNEL_VIOLATION`` if it was clamped, else 0."""
         xi = e / rho
         hit = 0
         if xi >= self.xi_max:
@@ -188,7 +185,8 @@ class PositionFunnelStageArray:
         self.hit = self.xp.zeros(self.n, dtype=bool)
 
     def rho_at(self, tau: Any, wide: Any = None) -> Any:
-        """As :meth:`PositionFunnelStage.rho_at`, 1 where ``wide`` (the degraded mode)."""
+        """``performance(tau, 1, floor, decay)`` of eq. (performance_functions), 1 where ``wide``
+        (the degraded mode)."""
         rho = performance(tau, 1.0, self.floor, self.decay, xp=self.xp)
         return rho if wide is None else self.xp.where(wide, 1.0, rho)
 
