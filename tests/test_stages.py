@@ -105,14 +105,19 @@ def test_position_funnel_stage_equals_its_twin(funnels, steps):
 
 def test_position_funnel_stage_clamps_at_the_edge_and_flags_it():
     stage = PositionFunnelStage(Funnel(4.0, 3.8, 3.8, 0.1, 1.0), 1e-3)
-    inside = stage.term(1.0, 1.0)  # rho(0) = 1, eq. performance_functions
+
+    def rho(funnel: PositionFunnelStage, tau: float) -> float:  # as step() computes it
+        return performance(tau, 1.0, funnel.floor, funnel.decay)
+
+    assert rho(stage, 0.0) == 1.0 and rho(stage, 50.0) < 0.05  # eq. performance_functions
+    inside = stage.term(rho(stage, 0.0), 1.0)
     assert stage.hit == 0 and inside > 0.0
     beyond = stage.term(1.0, 10.0)  # far outside: clamped to (1 - 1e-3) of the edge
     assert stage.hit == FUNNEL and stage.xi == pytest.approx(3.8 * 0.999) and math.isfinite(beyond)
     stage.term(1.0, 0.3)  # the degraded mode's whole band: a 0.3 m error is well inside
     assert stage.rho == 1.0 and stage.hit == 0
     same = PositionFunnelStage(Funnel(5.0, 3.8, 3.8, 0.1, 1.0), 0.1)  # another gap, same rho(t)
-    assert stage.shares_rho(same)
+    assert stage.shares_rho(same) and rho(same, 7.0) == rho(stage, 7.0)
     assert not stage.shares_rho(PositionFunnelStage(Funnel(4.0, 3.8, 3.8, 0.1, 2.0), 1e-3))
 
 
