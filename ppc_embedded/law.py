@@ -140,7 +140,10 @@ def cooperative_feedforward(
 
 
 def low_pass(previous: Any, value: Any, dt: Any, time_constant: Any) -> Any:
-    """One step of a first-order low-pass: ``y + dt / (tau + dt) * (x - y)``; tau = 0: x."""
+    """One step of a first-order low-pass: ``y + dt / (tau + dt) * (x - y)``; tau = 0: x, also
+    at dt = 0 (two ticks with one stamp), where the quotient would be 0 / 0."""
+    if not time_constant:
+        return previous + (value - previous)
     return previous + (value - previous) * dt / (time_constant + dt)
 
 

@@ -96,6 +96,8 @@ def test_low_pass_step_response_and_limits():
     # y + dt/(tau+dt) (x - y): one step of dt = 0.01 with tau = 0.09 moves 10 % of the way
     assert law.low_pass(1.0, 2.0, 0.01, 0.09) == pytest.approx(1.1, rel=1e-15)
     assert law.low_pass(1.0, 2.0, 0.01, 0.0) == 2.0  # no filter: the input
+    assert law.low_pass(1.0, 2.0, 0.0, 0.0) == 2.0  # ... also at dt = 0 (0 / 0 before)
+    assert law.low_pass(1.0, 2.0, 0.0, 0.09) == 1.0  # a filter at dt = 0: no move
     y = 0.0
     for _ in range(1000):  # 10 s with tau = 1 s: within exp(-10)-ish of the input
         y = law.low_pass(y, 1.0, 0.01, 1.0)

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from bridges.mavlink.protocol import DISTANCE_MESSAGE, V2V_MESSAGE, received_distance
+from ppc_embedded.law import low_pass
 
 __all__ = [
     "ACCEL_FILTER",
@@ -39,9 +40,9 @@ class AccelerationEstimate:
     """A vehicle's acceleration for its V2V broadcast, from successive speed samples stamped by
     the autopilot (``LOCAL_POSITION_NED.time_boot_ms``, not their arrival: two samples read in
     one burst are still 50 ms apart): speed differences, low-passed with time constant ``tau``,
-    ``a += dt / (tau + dt) * (dv / dt - a)`` (one step moves it by at most ``dv / tau``). A
-    sample that is not newer than the last (the autopilot rebooted, a repeat) starts afresh;
-    an invalid speed (None) is skipped."""
+    ``a += dt / (tau + dt) * (dv / dt - a)`` (:func:`~ppc_embedded.law.low_pass`; one step
+    moves it by at most ``dv / tau``). A sample that is not newer than the last (the autopilot
+    rebooted, a repeat) starts afresh; an invalid speed (None) is skipped."""
 
     def __init__(self, tau: float = ACCEL_FILTER) -> None:
         self.tau = tau
@@ -60,7 +61,7 @@ class AccelerationEstimate:
         dt = stamp - last[0]
         raw = (speed - last[1]) / dt
         previous = raw if self.value is None else self.value
-        self.value = previous + dt / (self.tau + dt) * (raw - previous)
+        self.value = low_pass(previous, raw, dt, self.tau)
         return self.value
 
 
