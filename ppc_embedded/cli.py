@@ -15,7 +15,7 @@ from ppc_embedded import __version__
 
 # subcommand group -> backend -> module providing add_arguments(parser) and run(args) -> int
 BUS_COMMANDS = {
-    "node": {"can": "bridges.can.node", "mavlink": "bridges.mavlink.node"},
+    "node": {"can": "bridges.can.node", "mavlink": "bridges.mavlink.node_cli"},
     "plant": {"can": "bridges.can.plant", "mavlink": "bridges.mavlink.plant"},
 }
 # top-level subcommand -> module providing add_arguments(parser) and run(args) -> int

@@ -4,7 +4,8 @@
 * :mod:`bridges.mavlink.link` - pymavlink connections, MAVLink 2 signing, non-blocking receive;
 * :mod:`bridges.mavlink.autopilot` - ArduPilot Rover GUIDED behaviour, emulated;
 * :mod:`bridges.mavlink.plant` - ``ppc plant mavlink``: one emulated autopilot per rover;
-* :mod:`bridges.mavlink.node` - ``ppc node mavlink``: the controller of one follower.
+* :mod:`bridges.mavlink.node` - the node: the controller of one follower, its two threads;
+* :mod:`bridges.mavlink.node_cli` - ``ppc node mavlink``: its arguments and process set-up.
 
 MAVLink 2 is selected here, before any submodule imports pymavlink (signing needs it).
 """
