@@ -103,37 +103,25 @@ def test_lost_leader_falls_back_to_predecessor_then_range_rate_and_recovers():
     assert not c.status & LOST and c.v_ff == pytest.approx(12.0)
 
 
-def test_fallback_starts_from_the_last_value_and_low_passes_the_estimate():
+@pytest.mark.parametrize("fallback_filter", [1.0, 0.0])
+def test_fallback_starts_from_the_last_value_and_low_passes_the_estimate(fallback_filter):
     c = make(
         "dynamic",
         predecessor_speed_weight=1.0,
         timeout=0.05,
-        fallback_filter=1.0,
+        fallback_filter=fallback_filter,
         fallback="range_rate",
     )
     c.cooperate(0.0, predecessor_speed=10.0)
     c.step(0.0, 4.0, None, 9.0)
     c.step(0.1, 4.0, None, 9.0)  # lost: estimate 9 m/s (own speed, range rate 0), filtered
     assert c.status & LOST
-    assert c.v_ff == pytest.approx(10.0 + (9.0 - 10.0) * 0.1 / 1.1, rel=1e-12)
-
-
-def test_unfiltered_fallback_survives_two_ticks_with_one_stamp():
-    # found by test_properties on CI: fallback_filter 0 and a repeated tick time made the
-    # estimate's low-pass 0 / 0 (ZeroDivisionError out of step())
-    c = make(
-        "dynamic",
-        predecessor_speed_weight=1.0,
-        timeout=0.05,
-        fallback_filter=0.0,
-        fallback="range_rate",
-    )
-    c.cooperate(0.0, predecessor_speed=10.0)
-    c.step(0.0, 4.0, None, 9.0)
-    c.step(0.1, 4.0, None, 9.0)
-    out = c.step(0.1, 4.0, None, 9.0)  # lost, dt = 0: the unfiltered estimate, own speed
-    assert c.status & LOST and math.isfinite(out)
-    assert c.v_ff == 9.0
+    estimate = 10.0 + (9.0 - 10.0) * 0.1 / (fallback_filter + 0.1)
+    assert c.v_ff == pytest.approx(estimate, rel=1e-12)
+    # a repeated stamp (dt = 0) does not move it; unfiltered it was 0 / 0 out of step() (found
+    # by test_properties on CI)
+    assert math.isfinite(c.step(0.1, 4.0, None, 9.0))
+    assert c.v_ff == pytest.approx(estimate, rel=1e-12)
 
 
 def test_hold_fallback_widens_the_funnel_holds_v_ff_and_re_engages_on_recovery():
