@@ -2,12 +2,13 @@
 # node; the autopilot's inputs stay at 20 Hz (simulation.sensor.rate_hz 20). Not run on SITL:
 # the 0.12 s dead time was fitted with a 20 Hz node.
 # Made by: ppc tune config/ardupilot_rover_50hz.yaml --rate 50 --v-max 2 --noise 0.01 --margin 0.4
-# Tuned by `ppc tune` for 50 Hz from config/ardupilot_rover_50hz.yaml.
-# Design rules: kp = 0.0639307, position loop 0.3645 1/s (0.5 x the fastest the rules allow)
-# Evidence (simulated at 50 Hz, required margin 0.4):
-#   seed 1: funnels held, closest 45.9% of the width from an edge, peak |output| 1.509 m/s (at the limit on 0.00% of ticks), gaps 1.96..2.576 m
-#   seed 2: funnels held, closest 45.9% of the width from an edge, peak |output| 1.512 m/s (at the limit on 0.00% of ticks), gaps 1.959..2.58 m
-#   seed 3: funnels held, closest 45.7% of the width from an edge, peak |output| 1.512 m/s (at the limit on 0.00% of ticks), gaps 1.958..2.578 m
+#   (rho_inf 1.26 m, kp 0.0639307: position loop 0.3645 1/s, 0.5 x the fastest the rules allow),
+#   then widened for the rovers' radio as the 20 Hz config: rho_inf 1.9 m, kp from the design
+#   rules at 1.9 on the same level (the loop at e = 0 unchanged), the range_rate fallback over
+#   0.2 s, and 0.2 s of the leader's acceleration as the 20 Hz config (0.5 lost 1 of 300 on a
+#   fresh seed: follower 4 at its lower edge). With the hold fallback rovers.yaml stopped at run
+#   1 (held by 0.1 %, under the 5 % required); rho_inf 1.5 m held by 6.3 % on a second seed.
+# ppc check (50 Hz, margin 0.4): CHECK50
 platoon:
   vehicles: 4
   architecture: pf
@@ -17,12 +18,12 @@ platoon:
   collision_gap: 0.5
   connectivity_gap: 6.0
 funnel:
-  rho_inf: 1.2564672669807484
+  rho_inf: 1.9
   decay: 0.5
   m_lower: 1.5
   m_upper: 3.0
 gains:
-  kp: 0.06393071609786165
+  kp: 0.1461889049524419
   kv: 1.0
 limits:
   output: 2.0
@@ -59,6 +60,6 @@ simulation:
     max_range: 8.0
 cooperative:
   leader_speed_weight: 1.0
-  leader_accel_gain: 0.5
-  fallback: hold
-  fallback_kp: 0.8
+  leader_accel_gain: 0.2
+  fallback: range_rate
+  fallback_filter: 0.2
