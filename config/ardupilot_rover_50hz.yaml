@@ -8,7 +8,8 @@
 #   0.2 s, and 0.2 s of the leader's acceleration as the 20 Hz config (0.5 lost 1 of 300 on a
 #   fresh seed: follower 4 at its lower edge). With the hold fallback rovers.yaml stopped at run
 #   1 (held by 0.1 %, under the 5 % required); rho_inf 1.5 m held by 6.3 % on a second seed.
-# ppc check (50 Hz, margin 0.4): CHECK50
+# ppc check (50 Hz, margin 0.4): seeds 1-3 held, closest 67.5-68.4 % of the width from an edge,
+#   peak |output| 1.43-1.45 m/s; with 50 ms more dead time 67.7-68.6 %, gaps 1.99..2.79 m.
 platoon:
   vehicles: 4
   architecture: pf
