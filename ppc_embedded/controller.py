@@ -103,7 +103,6 @@ class VehicleController:
         "_kinematic",
         "_reads_speed",
         "_rear_shares_rho",
-        "_fallback_kp",
         # state
         "_engaged",
         "_t0",
@@ -217,7 +216,6 @@ class VehicleController:
             cooperation is not None
             and (cooperation.needs_distance or cooperation.fallback == "range_rate")
         )
-        self._fallback_kp = cooperation.fallback_kp if cooperation is not None else 0.0
         self.reset()
 
     def reset(self) -> None:
@@ -298,9 +296,7 @@ class VehicleController:
         kinematic mode reads it only where the cooperation needs it).
         """
         if not self._last_t <= t < _INF:
-            raise ValueError(
-                f"t must be finite and non-decreasing, got {t!r} after {self._last_t!r}"
-            )
+            raise ValueError(f"t must be finite and non-decreasing: {t!r} after {self._last_t!r}")
         dt = t - self._last_t
         self._last_t = t
         # 1. the input guard: validated, held, timed out; until all are valid, the safe command
@@ -345,15 +341,7 @@ class VehicleController:
                 rho = performance(tau, 1.0, rear.floor, rear.decay)
             v_d -= rear.term(rho, rear_gap - self._rear_desired)
             flags |= rear.hit
-        if v2v is None:
-            v_d *= self.kp
-        else:  # + the feed-forward; at a switch of the law v_d goes on from its last value
-            v_d = v_d * (self._fallback_kp if degraded else self.kp) + v2v.v_ff
-            mode = v2v.mode
-            if mode is not None:
-                if v2v.switch:
-                    mode.offset = self.v_d - v_d
-                v_d += mode.offset
+        v_d = v_d * self.kp if v2v is None else v2v.desired_speed(v_d, self.kp, self.v_d)
         self.v_d = output = v_d
         # 4. the velocity loop -> u, eq. (u), with the integral action
         if not self._kinematic:

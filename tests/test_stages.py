@@ -230,7 +230,7 @@ def test_degraded_mode_switches_blend_and_restart():
     stage = DegradedMode(recovery_time=2.0, settle_error=0.1, fallback_filter=1.0)
     assert stage.update(0.0, math.inf, True, 0.0) == 0 and stage.mode == LOST
     assert stage.update(1.0, 0.01, False, 0.5) == BLEND and stage.mode == RECOVERING
-    stage.offset = 0.4  # the controller sets it at a BLEND
+    stage.offset = 0.4  # V2VEstimate.desired_speed sets it at a BLEND
     assert stage.update(3.0, 0.01, False, 0.5) == 0 and 0.0 < stage.offset < 0.4  # fades
     assert stage.update(3.01, 0.01, False, 0.05) == BLEND | RESTART and stage.mode == NOMINAL
     assert stage.update(3.02, 0.01, True, 0.0) == 0 and stage.offset == 0.0  # lost: dropped
@@ -390,10 +390,13 @@ message = st.tuples(
 )
 def test_v2v_estimate_equals_its_twin(name, steps):
     """Messages (good, late, from the future, NaN, out of range) and ticks: per vehicle the same
-    state and terms in the scalar estimate as in the array twin."""
+    state and terms in the scalar estimate as in the array twin, and the same v_d from a funnel
+    term (kp per vehicle; at a switch of the law from each one's last v_d)."""
     co = COOPERATIONS[name]
     scalars = [V2VEstimate(co, 100.0, 0.2) for _ in range(N)]
     twin = V2VEstimateArray(np, co, 100.0, 0.2, N)
+    kp = np.array([0.5, 1.0, 2.0])
+    v_d = np.zeros(N)
     for k, (messages, gap, speed) in enumerate(steps):
         t, dt = k * DT, (math.inf if k == 0 else DT)
         for j, (offset, *values) in enumerate(messages):
@@ -427,6 +430,31 @@ def test_v2v_estimate_equals_its_twin(name, steps):
                 [getattr(s, attribute) for s in scalars], getattr(twin, attribute)
             )
         close([s.odometer for s in scalars], twin.odometer)
+        terms = errors * 0.3
+        scalar_v_d = [
+            s.desired_speed(float(term), float(k), float(last))
+            for s, term, k, last in zip(scalars, terms, kp, v_d, strict=True)
+        ]
+        v_d = twin.desired_speed(terms, kp, v_d)
+        close(scalar_v_d, v_d)
+        if twin.mode is not None:
+            close([s.mode.offset for s in scalars], twin.mode.offset)
+
+
+def test_desired_speed_takes_fallback_kp_while_degraded_and_goes_on_at_a_switch():
+    co = Cooperation(leader_speed_weight=1.0, timeout=0.05, fallback_kp=20.0, recovery_time=1.0)
+    estimate = V2VEstimate(co, 100.0, 0.2)
+    estimate.receive(0.0, 10.0)
+    estimate.update(0.0, math.inf, 4.0, True, 10.0, 0, 0.0)
+    assert estimate.desired_speed(0.1, 2.0, 0.0) == pytest.approx(0.1 * 2.0 + 10.0)
+    assert estimate.update(1.0, 0.01, 4.0, True, 10.0, 0, 0.0) == V2V_LOST
+    assert estimate.degraded  # fallback_kp, the feed-forward held
+    assert estimate.desired_speed(0.1, 2.0, 10.2) == pytest.approx(0.1 * 20.0 + 10.0)
+    estimate.receive(1.01, 10.0)  # V2V back: a switch of the law, v_d goes on from the last
+    assert estimate.update(1.01, 0.01, 4.0, True, 10.0, 0, 0.0) == 0
+    assert estimate.switch == BLEND
+    assert estimate.desired_speed(0.1, 2.0, 13.0) == pytest.approx(13.0)
+    assert estimate.mode.offset == pytest.approx(1.0)  # fading from here on
 
 
 def test_v2v_estimate_extrapolates_ages_and_times_out():

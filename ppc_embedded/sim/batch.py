@@ -150,15 +150,7 @@ class BatchController:
             term[:-1] -= rear_term[1:]
             violated = violated.copy()
             violated[:-1] |= rear_hit[1:]
-        if v2v is None:
-            v_d = self.kp * term
-        else:
-            kp = self.kp if wide is None else np.where(wide, self.cooperation.fallback_kp, self.kp)
-            v_d = kp * term + v2v.v_ff
-            mode = v2v.mode
-            if mode is not None:
-                mode.offset = np.where(v2v.switch != 0, self.v_d - v_d, mode.offset)
-                v_d = v_d + mode.offset
+        v_d = self.kp * term if v2v is None else v2v.desired_speed(term, self.kp, self.v_d)
         self.v_d = output = v_d
         # 4. the velocity loop -> u, with the integral action
         if not self.kinematic:

@@ -31,6 +31,8 @@ __all__ = [
     "VelocityFunnelStageArray",
 ]
 
+_INF = math.inf
+
 
 class PositionFunnelStage:
     """One gap's position funnel: ``term(rho, e)``, ``rho = performance(tau, 1, floor, decay)``
@@ -98,6 +100,7 @@ class VelocityFunnelStage:
         "integral_limit",
         "c",
         "decay",
+        "xi_min",
         "xi_max",
         "rho_0",
         "e",
@@ -122,6 +125,7 @@ class VelocityFunnelStage:
         self.c = shape.c
         self.decay = shape.decay
         self.xi_max = 1.0 - funnel_clamp
+        self.xi_min = -self.xi_max
         self.reset()
 
     def reset(self) -> None:
@@ -142,8 +146,8 @@ class VelocityFunnelStage:
         if xi >= self.xi_max:
             xi = self.xi_max
             hit = FUNNEL
-        elif xi <= -self.xi_max:
-            xi = -self.xi_max
+        elif xi <= self.xi_min:
+            xi = self.xi_min
             hit = FUNNEL
         self.e = e_v
         self.rho = rho
@@ -151,7 +155,7 @@ class VelocityFunnelStage:
         self.hit = hit
         u = -self.kv * funnel_term(xi, rho, 1.0, 1.0)
         if self.ki:
-            if dt < math.inf:
+            if dt < _INF:
                 integral = integrated(self.integral, e_v, dt, self.ki)
                 limit = self.integral_limit
                 if integral > limit:

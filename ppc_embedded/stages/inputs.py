@@ -38,13 +38,12 @@ class HeldInput:
         """0 if ``sample`` is valid (it becomes ``value``), else ``invalid`` while the held
         value is at most ``timeout`` old, then ``invalid | INPUT_TIMEOUT``."""
         try:
-            valid = self.low <= sample <= self.high
-        except TypeError:
-            valid = False
-        if valid:
-            self.value = sample
-            self.stamp = t
-            return 0
+            if self.low <= sample <= self.high:
+                self.value = sample
+                self.stamp = t
+                return 0
+        except TypeError:  # None
+            pass
         if t - self.stamp <= self.timeout:
             return self.invalid
         return self.invalid | TIMEOUT

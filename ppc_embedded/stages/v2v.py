@@ -128,6 +128,7 @@ class V2VEstimate:
         "distance_weight",
         "distance_limit",
         "fallback",
+        "fallback_kp",
         "holds",
         "mode",
         # the distance odometer W and its ring of past readings
@@ -181,6 +182,7 @@ class V2VEstimate:
         self.needs_leader = co.needs_leader
         self.needs_predecessor = co.needs_predecessor
         self.fallback = fallback_for(co, settle_error)
+        self.fallback_kp = co.fallback_kp
         self.holds = self.fallback.holds
         self.mode = self.fallback.mode
         # the predecessor's state is read by its feed-forward terms, and by a fallback that
@@ -425,6 +427,18 @@ class V2VEstimate:
         self.v_ff = v_ff
         return flags
 
+    def desired_speed(self, term: float, kp: float, previous: float) -> float:
+        """v_d from the position funnels' ``term``: ``kp term + v_ff`` (``fallback_kp``
+        while degraded); at a switch of the law (``BLEND``) v_d goes on from ``previous``, the
+        last tick's v_d, with the degraded mode's offset fading out."""
+        v_d = term * (self.fallback_kp if self.degraded else kp) + self.v_ff
+        mode = self.mode
+        if mode is not None:
+            if self.switch:
+                mode.offset = previous - v_d
+            v_d += mode.offset
+        return v_d
+
 
 # --- the vectorised twins ---------------------------------------------------------------------
 
@@ -645,3 +659,15 @@ class V2VEstimateArray:
             )
             self.v_ff = v_ff
         return lost
+
+    def desired_speed(self, term: Any, kp: Any, previous: Any) -> Any:
+        """:meth:`V2VEstimate.desired_speed` per vehicle."""
+        xp = self.xp
+        if self.degraded is not None:
+            kp = xp.where(self.degraded, self.co.fallback_kp, kp)
+        v_d = kp * term + self.v_ff
+        mode = self.mode
+        if mode is not None:
+            mode.offset = xp.where(self.switch != 0, previous - v_d, mode.offset)
+            v_d = v_d + mode.offset
+        return v_d
