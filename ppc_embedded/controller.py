@@ -300,8 +300,7 @@ class VehicleController:
         dt = t - self._last_t
         self._last_t = t
         # 1. the input guard: validated, held, timed out; until all are valid, the safe command
-        flags = self._front_gap.take(t, front_gap)
-        fresh_gap = not flags
+        flags = front_flags = self._front_gap.take(t, front_gap)
         front_gap = self._front_gap.value
         if self._rear_funnel is not None:
             flags |= self._rear_gap.take(t, rear_gap)
@@ -310,7 +309,7 @@ class VehicleController:
         speed = self._speed.value
         if not self._kinematic:  # the velocity funnel's input (kinematic mode: optional)
             flags |= speed_flags
-        if flags & TIMEOUT or (flags and not self._engaged):
+        if flags and (flags & TIMEOUT or not self._engaged):
             return self._safe_command(dt, flags)
         if not self._engaged:
             self._engaged = True
@@ -323,7 +322,7 @@ class VehicleController:
         v2v = self._v2v
         degraded = False
         if v2v is not None:
-            flags |= v2v.update(t, dt, front_gap, fresh_gap, speed, speed_flags, e_p)
+            flags |= v2v.update(t, dt, front_gap, not front_flags, speed, speed_flags, e_p)
             if v2v.switch & RESTART:  # the nominal funnels re-engage
                 self._t0 = t
             degraded = v2v.degraded

@@ -95,7 +95,7 @@ class VelocityFunnelStage:
 
     __slots__ = (
         "shape",
-        "kv",
+        "minus_kv",
         "ki",
         "integral_limit",
         "c",
@@ -119,7 +119,7 @@ class VelocityFunnelStage:
         integral_limit: float = math.inf,
     ) -> None:
         self.shape = shape
-        self.kv = kv
+        self.minus_kv = -kv  # eq. (u)'s factor
         self.ki = ki
         self.integral_limit = integral_limit
         self.c = shape.c
@@ -141,6 +141,9 @@ class VelocityFunnelStage:
         if self.rho_0 != self.rho_0:  # NaN until the first engaged tick latches it
             self.rho_0 = self.shape.initial(e_v)
         rho = performance(tau, self.rho_0, self.c, self.decay)
+        # PositionFunnelStage.term's clamp with m = 1, written out: one method shared by both
+        # classes made CPython 3.11's attribute caches polymorphic (+2,550 instructions per PF
+        # tick, callgrind, 2026-12-21)
         xi = e_v / rho
         hit = 0
         if xi >= self.xi_max:
@@ -153,7 +156,7 @@ class VelocityFunnelStage:
         self.rho = rho
         self.xi = xi
         self.hit = hit
-        u = -self.kv * funnel_term(xi, rho, 1.0, 1.0)
+        u = self.minus_kv * funnel_term(xi, rho, 1.0, 1.0)
         if self.ki:
             if dt < _INF:
                 integral = integrated(self.integral, e_v, dt, self.ki)

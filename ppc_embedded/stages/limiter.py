@@ -19,10 +19,11 @@ class OutputLimiter:
     """``apply(output, dt, safe)`` returns the limited output; ``flags`` says what limited it.
     ``rate`` None: no rate limit. ``previous`` is the last output (also the safe command's)."""
 
-    __slots__ = ("limit", "rate", "previous", "flags")
+    __slots__ = ("limit", "lower", "rate", "previous", "flags")
 
     def __init__(self, limit: float, rate: float | None) -> None:
         self.limit = limit
+        self.lower = -limit
         self.rate = rate
         self.reset()
 
@@ -32,12 +33,11 @@ class OutputLimiter:
 
     def apply(self, output: float, dt: float, safe: bool) -> float:
         flags = 0
-        limit = self.limit
-        if output > limit:
-            output = limit
+        if output > self.limit:
+            output = self.limit
             flags = SATURATED
-        elif output < -limit:
-            output = -limit
+        elif output < self.lower:
+            output = self.lower
             flags = SATURATED
         if self.rate is not None and not safe:  # the failsafe applies at once
             max_step = self.rate * dt

@@ -323,14 +323,15 @@ class V2VEstimate:
         """
         flags = 0
         timeout = self.timeout
+        skew = -timeout  # an age below it: stamped in the future (clock skew)
         if self.uses_predecessor:  # hold without predecessor terms: its state changes nothing
             fallback = self.fallback
             if fresh_gap and fallback.observes_gaps:
                 fallback.observe(t, front_gap)
             age = t - self.predecessor_stamp
-            if age < -timeout:  # stamped in the future (clock skew): discard, or it blocks others
+            if age < skew:  # stamped in the future (clock skew): discard, or it blocks others
                 self.predecessor_stamp = -_INF
-            if -timeout <= age <= timeout:
+            if skew <= age <= timeout:
                 predecessor = self.predecessor_speed
                 predecessor_accel = self.predecessor_accel
             else:
@@ -344,9 +345,9 @@ class V2VEstimate:
         else:
             predecessor = predecessor_accel = 0.0
         age = t - self.leader_stamp
-        if age < -timeout:
+        if age < skew:
             self.leader_stamp = -_INF
-        if -timeout <= age <= timeout:
+        if skew <= age <= timeout:
             leader = extrapolated_speed(
                 self.leader_speed, self.leader_accel, age if age > 0.0 else 0.0, self.extrapolate
             )
@@ -375,9 +376,9 @@ class V2VEstimate:
             if speed_flags & TIMEOUT:  # kinematic mode: no own speed, no odometry
                 flags = V2V_LOST
             age = t - self.distance_stamp
-            if age < -timeout:
+            if age < skew:
                 self.distance_stamp = -_INF
-            if not -timeout <= age <= timeout:
+            if not skew <= age <= timeout:
                 flags = V2V_LOST
             if flags:
                 self.distance = self.distance_term = 0.0
