@@ -69,8 +69,9 @@ def main() -> None:
     parser.add_argument("--ticks", type=int, default=20000)
     parser.add_argument("--against", type=Path, help="another checkout to count the same way")
     args = parser.parse_args()
-    if shutil.which("valgrind") is None:
-        raise SystemExit("valgrind is not installed (Debian: apt-get install valgrind)")
+    if shutil.which("valgrind") is None:  # `tasks.py bench` goes on to the next benchmark
+        print("step_instructions: skipped, valgrind is not installed (apt-get install valgrind)")
+        return
     header = f"{'config':24s} {'this tree':>10s}"
     if args.against:
         header += f" {str(args.against)[-12:]:>12s} {'ratio':>7s}"
