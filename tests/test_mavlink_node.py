@@ -301,9 +301,15 @@ def test_v2v_reaches_the_controller_only_on_the_tick_thread():
     count = 2000
     speeds = [k / 8192 for k in range(count)]  # exact in the message's float32
 
+    # Stamps 20 ms apart, sent ~1 ms apart (the sender's clock runs fast): the node converts a
+    # sender's Unix stamp by reading two clocks, and a receive thread preempted between the two
+    # reads shifts that stamp by the preemption (CI's arm64 emulation rejected 2 of 2000 stamps
+    # 1 ms apart as late); 20 ms is beyond any preemption, so a rejection can only be reordering.
+    start = round(time.time() * 1e6)
+
     def hammer() -> None:  # ~1 kHz: 20 states per 50 Hz tick, inside the inbox's bound
-        for v in speeds:  # each stamped when sent, as a sender does
-            node._handle(received(LEADER, v2v_message(round(time.time() * 1e6), 0.0, v, 0.0)))
+        for k, v in enumerate(speeds):
+            node._handle(received(LEADER, v2v_message(start + 20_000 * k, 0.0, v, 0.0)))
             time.sleep(0.001)
 
     node.driver.start()  # the tick thread, at the config's 50 Hz

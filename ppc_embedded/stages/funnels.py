@@ -219,7 +219,8 @@ class VelocityFunnelStageArray:
         ki: float = 0.0,
         integral_limit: float = math.inf,
     ) -> None:
-        self.xp, self.shape, self.kv, self.n = xp, shape, kv, n
+        self.xp, self.shape, self.n = xp, shape, n
+        self.minus_kv = -kv  # eq. (u)'s factor
         self.ki, self.integral_limit = ki, integral_limit
         self.xi_max = 1.0 - funnel_clamp
         self.reset()
@@ -240,7 +241,7 @@ class VelocityFunnelStageArray:
         self.hit = (raw >= self.xi_max) | (raw <= -self.xi_max)
         self.xi = xp.minimum(xp.maximum(raw, -self.xi_max), self.xi_max)
         self.e, self.rho = e_v, rho
-        u = -self.kv * funnel_term(self.xi, rho, 1.0, 1.0, xp=xp)
+        u = self.minus_kv * funnel_term(self.xi, rho, 1.0, 1.0, xp=xp)
         if self.ki:
             if dt < math.inf:
                 integral = integrated(self.integral, e_v, dt, self.ki)

@@ -42,7 +42,7 @@ class HeldInput:
                 self.value = sample
                 self.stamp = t
                 return 0
-        except TypeError:  # None
+        except TypeError:  # None, or not a number
             pass
         if t - self.stamp <= self.timeout:
             return self.invalid
